@@ -1,0 +1,33 @@
+# One run: split -> features -> per-row least squares -> metrics, on one cue variant.
+#   python -m replication.run cue=haze split.seed=3
+#   python -m replication.run -m cue=glob(*) split.seed=0,1,2,3,4
+defaults:
+  - dataset: synthetic
+  - cue: saxena_nb
+  - features: default
+  - model: least_squares
+  - split: random
+  - override hydra/launcher: joblib
+  - _self_
+
+# shared on-disk caches (feature energies per image, Gram matrices per split)
+cache_dir: .cache
+# worker processes for feature extraction (null: all cores)
+workers: null
+# BLAS threads for this run (null: leave as is; sweeps cap it per joblib worker)
+blas_threads: null
+# progress bars (shown only on a terminal)
+progress: true
+
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${cue.name}_seed${split.seed}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${cue.name}_seed${split.seed}
+  launcher:
+    n_jobs: 2
+    # loky processes: each worker caps its BLAS threads, see replication/run.py
+    backend: loky
+  job:
+    chdir: false

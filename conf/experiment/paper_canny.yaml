@@ -1,0 +1,8 @@
+# @package _global_
+# Paper 000's Tables 1-2: Nevatia-Babu (646) vs Canny (456), over five split seeds.
+#   python -m replication.run -m +experiment=paper_canny
+hydra:
+  sweeper:
+    params:
+      cue: saxena_nb,canny
+      split.seed: 0,1,2,3,4

@@ -1,0 +1,433 @@
+"""One run as a plain function of its configuration.
+
+``run_experiment(cfg, out_dir)``: data set -> split -> features -> per-row least squares ->
+predictions on the test images -> metrics, with every output written into ``out_dir``. The Hydra
+app (:mod:`replication.run`) is a thin wrapper; tests call this function directly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import logging
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from replication import provenance
+from replication.errors import ConfigError
+from replication.metrics import evaluate
+from replication.model import RowModels, RowStatistics, row_statistics, solve_rows, target_transform
+
+log = logging.getLogger(__name__)
+
+GRAM_VERSION = "1"
+
+
+def _plain(cfg: Any) -> dict:
+    """A DictConfig or mapping as plain nested dicts/lists (resolving interpolations)."""
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    except ImportError:  # pragma: no cover
+        pass
+    return json.loads(json.dumps(cfg))
+
+
+def _bar(progress: bool):
+    """A tqdm wrapper when progress is on and stderr is a terminal, else None."""
+    if not progress or not sys.stderr.isatty():
+        return None
+    return lambda it, **kw: tqdm(it, **kw)
+
+
+def validate_config(cfg: Mapping) -> None:
+    """Cheap checks of a resolved configuration; raises ConfigError naming the key."""
+    from replication.features.cues import get_cue
+
+    ds = cfg.get("dataset") or {}
+    if ds.get("root") in (None, "", "???"):
+        raise ConfigError("dataset.root is required: pass dataset.root=DIR (a Make3D folder)")
+    root = Path(ds["root"])
+    if not root.exists() and not ds.get("generate_if_missing"):
+        raise ConfigError(f"dataset.root={root}: no such folder")
+    if ds.get("on_bad", "raise") not in ("raise", "skip"):
+        raise ConfigError(f"dataset.on_bad={ds.get('on_bad')!r}: use raise or skip")
+    cue_cfg = cfg.get("cue") or {}
+    cue = get_cue(cue_cfg.get("name"))
+    if list(cue_cfg.get("banks", cue.banks)) != list(cue.banks):
+        raise ConfigError(
+            f"cue.banks={list(cue_cfg.get('banks'))} does not match variant {cue.name!r} "
+            f"({list(cue.banks)})"
+        )
+    sp = cfg.get("split") or {}
+    for key in ("n_train", "n_test"):
+        v = sp.get(key)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ConfigError(f"split.{key}={v!r}: must be a positive integer")
+    if not isinstance(sp.get("seed"), int):
+        raise ConfigError(f"split.seed={sp.get('seed')!r}: must be an integer")
+    m = cfg.get("model") or {}
+    if m.get("target", "log") not in ("log", "linear"):
+        raise ConfigError(f"model.target={m.get('target')!r}: use log or linear")
+    ridge = m.get("ridge", 1e-6)
+    if not isinstance(ridge, int | float) or ridge < 0:
+        raise ConfigError(f"model.ridge={ridge!r}: must be a number >= 0")
+    from replication.features.cues import FeatureSettings
+
+    FeatureSettings.from_mapping(cfg.get("features") or {})
+
+
+def prepare_dataset(ds: Mapping, progress: bool = True):
+    """Open the configured data set, generating the synthetic one first when asked to.
+
+    Returns
+    -------
+    Make3DDataset
+    """
+    from replication.data.make3d import open_dataset
+
+    root = Path(ds["root"])
+    if ds.get("generate_if_missing") and not (root / "synthetic.json").is_file():
+        from replication.data.synthetic import synthesize
+
+        g = ds.get("generate") or {}
+        log.info("generating the synthetic data set in %s", root)
+        synthesize(
+            root,
+            n=int(g.get("n", 400)),
+            seed=int(g.get("seed", 0)),
+            image_size=tuple(g.get("image_size", (2272, 1704))),
+            grid_shape=tuple(g.get("grid_shape", (55, 305))),
+            quality=int(g.get("quality", 90)),
+            progress=progress,
+        )
+    return open_dataset(
+        root,
+        on_bad=ds.get("on_bad", "raise"),
+        categories=ds.get("categories"),
+        max_depth=float(ds.get("max_depth", 81.9)),
+    )
+
+
+def make_run_split(dataset, sp: Mapping):
+    """The configured split of ``dataset``: from ``split.file`` or drawn from ``split.seed``."""
+    from replication.data.splits import load_split, make_split
+
+    stems = list(dataset.stems)
+    if sp.get("file"):
+        return load_split(Path(sp["file"]), stems=stems)
+    cats = dataset.categories if sp.get("stratify", True) else None
+    if cats is not None and len(set(cats.values())) <= 1:
+        cats = None
+    return make_split(
+        stems, cats, n_train=int(sp["n_train"]), n_test=int(sp["n_test"]), seed=int(sp["seed"])
+    )
+
+
+def load_depths(dataset, stems) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked depth grids (N, R, C) float32 metres and validity masks (N, R, C) bool."""
+    pairs = [dataset.load_depth(s) for s in stems]
+    return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    """An exclusive lock file, so parallel sweep jobs build each shared cache entry once."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def gram_key(fingerprint: str, train: tuple[str, ...], settings_key: str, target: str) -> str:
+    """Cache key of one split's union Gram matrices."""
+    blob = json.dumps(
+        {
+            "v": GRAM_VERSION,
+            "fingerprint": fingerprint,
+            "train": list(train),
+            "features": settings_key,
+            "target": target,
+        },
+        sort_keys=True,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:24]
+
+
+def training_statistics(
+    dataset,
+    train: tuple[str, ...],
+    settings,
+    target: str,
+    cache_dir: Path,
+    base_index: np.ndarray | None,
+    workers: int | None,
+    progress: bool,
+    timer: provenance.StageTimer,
+) -> RowStatistics:
+    """Per-row normal equations over the training images.
+
+    ``base_index`` None means the union of all banks (shared by every variant, cached on disk
+    per split); otherwise only those base energies (not cached).
+    """
+    from replication.features.cache import load_energies
+    from replication.features.context import rows_design
+
+    def compute() -> RowStatistics:
+        with timer("features_train"):
+            energies = load_energies(
+                dataset, list(train), settings, cache_dir / "features", workers, progress
+            )
+            depth, valid = load_depths(dataset, train)
+        y_all = np.zeros(depth.shape)
+        y_all[valid] = target_transform(depth[valid].astype(np.float64), target)
+
+        def design(r: int):
+            x = rows_design(energies, r, base_index)
+            m = valid[:, r, :].reshape(-1)
+            return x[m], y_all[:, r, :].reshape(-1)[m]
+
+        bar = _bar(progress)
+        with timer("gram"):
+            return row_statistics(
+                design,
+                depth.shape[1],
+                progress=(lambda it: bar(it, desc="normal equations", unit="row")) if bar else None,
+            )
+
+    if base_index is not None:
+        return compute()
+    path = (
+        cache_dir / "gram" / f"{gram_key(dataset.fingerprint, train, settings.key(), target)}.npz"
+    )
+    with _locked(path.with_suffix(".lock")):
+        if path.is_file():
+            try:
+                with timer("gram_cache_read"):
+                    return RowStatistics.load(path)
+            except (OSError, ValueError, KeyError):
+                log.warning("unreadable Gram cache %s: rebuilding it", path)
+        stats = compute()
+        stats.save(path)
+        return stats
+
+
+def _depth_range(dataset, stems) -> tuple[float, float]:
+    depth, valid = load_depths(dataset, stems)
+    return float(depth[valid].min()), float(depth[valid].max())
+
+
+def predict_grids(
+    model: RowModels, energies: np.ndarray | None, base_index: np.ndarray, n: int, grid: tuple
+) -> np.ndarray:
+    """Depth grids (N, R, C) float32 metres from base energies (N, S, R, C, B) or none."""
+    from replication.features.context import rows_design
+
+    r_count, c_count = grid
+    out = np.empty((n, r_count, c_count), np.float32)
+    for r in range(r_count):
+        if model.n_features == 0:
+            x = np.zeros((n * c_count, 0), np.float32)
+        else:
+            x = rows_design(energies, r, base_index)
+        out[:, r, :] = model.predict_row(r, x).reshape(n, c_count)
+    return out
+
+
+def run_experiment(cfg: Mapping | Any, out_dir: Path) -> dict:
+    """Run one configuration end to end and write its outputs.
+
+    Parameters
+    ----------
+    cfg : mapping or DictConfig
+        The composed configuration (see ``conf/config.yaml``).
+    out_dir : Path
+        Where ``metrics.json``, ``model.npz``, ``split.json``, ``predictions.npz``,
+        ``provenance.json`` (and ``skipped.json`` when files were skipped) go.
+
+    Returns
+    -------
+    dict
+        The content of ``metrics.json``.
+    """
+    from replication.features.context import base_index as bank_base_index
+    from replication.features.context import feature_index, feature_names
+    from replication.features.cues import FeatureSettings, get_cue
+
+    cfg = _plain(cfg)
+    validate_config(cfg)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    progress = bool(cfg.get("progress", True))
+    workers = cfg.get("workers")
+    cache_dir = Path(cfg.get("cache_dir", ".cache"))
+    timer = provenance.StageTimer()
+
+    ds_cfg, sp_cfg, m_cfg = cfg["dataset"], cfg["split"], cfg.get("model", {})
+    target = m_cfg.get("target", "log")
+    cue = get_cue(cfg["cue"]["name"])
+    settings = FeatureSettings.from_mapping(cfg.get("features") or {})
+
+    with timer("data"):
+        dataset = prepare_dataset(ds_cfg, progress)
+        split = make_run_split(dataset, sp_cfg)
+    split.to_json(out_dir / "split.json")
+    if dataset.skipped:
+        (out_dir / "skipped.json").write_text(
+            json.dumps(
+                [{"path": str(b.path), "reason": b.reason} for b in dataset.skipped], indent=2
+            )
+        )
+    log.info(
+        "%s: %d pairs, split %d/%d (seed %s), cue %s",
+        dataset.root,
+        len(dataset.stems),
+        len(split.train),
+        len(split.test),
+        split.seed,
+        cue.name,
+    )
+
+    names = feature_names(cue.banks, settings)
+    n_features = len(names)
+    expected = cfg["cue"].get("n_features")
+    if expected is not None and int(expected) != n_features:
+        raise ConfigError(
+            f"cue {cue.name}: config says {expected} features, layout has {n_features}"
+        )
+    cue_base = bank_base_index(cue.banks)
+
+    # fit
+    if n_features == 0:
+        with timer("data"):
+            depth, valid = load_depths(dataset, split.train)
+        y = np.zeros(depth.shape)
+        y[valid] = target_transform(depth[valid].astype(np.float64), target)
+        stats = row_statistics(
+            lambda r: (np.zeros((int(valid[:, r].sum()), 0), np.float32), y[:, r][valid[:, r]]),
+            depth.shape[1],
+        )
+        index = None
+    elif m_cfg.get("share_gram", True):
+        stats = training_statistics(
+            dataset, split.train, settings, target, cache_dir, None, workers, progress, timer
+        )
+        index = feature_index(cue.banks)
+    else:
+        stats = training_statistics(
+            dataset, split.train, settings, target, cache_dir, cue_base, workers, progress, timer
+        )
+        index = None
+    with timer("solve"):
+        lo, hi = _depth_range(dataset, split.train)
+        meta = {
+            "cue": cue.name,
+            "banks": list(cue.banks),
+            "feature_names": names,
+            "features": _plain(cfg.get("features") or {}),
+            "target": target,
+            "grid_shape": list(dataset.grid_shape),
+            "image_shape": list(dataset.image_shape),
+            "fingerprint": dataset.fingerprint,
+            "depth_range": [lo, hi] if m_cfg.get("clip", True) else [None, None],
+            "ridge": float(m_cfg.get("ridge", 1e-6)),
+        }
+        model = solve_rows(stats, index, ridge=float(m_cfg.get("ridge", 1e-6)), meta=meta)
+    model.save(out_dir / "model.npz")
+
+    # predict the test images
+    with timer("features_test"):
+        energies = None
+        if n_features:
+            from replication.features.cache import load_energies
+
+            energies = load_energies(
+                dataset, list(split.test), settings, cache_dir / "features", workers, progress
+            )
+        depth, valid = load_depths(dataset, split.test)
+    with timer("predict"):
+        pred = predict_grids(model, energies, cue_base, len(split.test), dataset.grid_shape)
+    del energies
+    np.savez_compressed(
+        out_dir / "predictions.npz",
+        stems=np.array(split.test),
+        pred=pred,
+        depth=depth,
+        valid=valid,
+    )
+
+    with timer("metrics"):
+        cats = [dataset.categories.get(s, "all") for s in split.test]
+        ev = evaluate(pred, depth, valid, cats, stems=split.test)
+    images = {p.stem: str(p.image) for p in dataset.pairs}
+    for rec in ev["per_image"]:
+        rec["image"] = images.get(rec["stem"])
+
+    result = {
+        "cue": cue.name,
+        "n_features": n_features,
+        "n_train": len(split.train),
+        "n_test": len(split.test),
+        "split_seed": split.seed,
+        "dataset": ds_cfg.get("name", "make3d"),
+        "dataset_root": str(dataset.root),
+        "fingerprint": dataset.fingerprint,
+        "target": target,
+        "metrics": ev["metrics"],
+        "per_image": ev["per_image"],
+        "per_row": ev["per_row"],
+        "model": {
+            "rank": model.rank.tolist(),
+            "cond": [float(c) for c in model.cond],
+            "n_train_patches": model.n_train.tolist(),
+        },
+        "skipped": [str(b.path) for b in dataset.skipped],
+        "timing": timer.stages,
+    }
+    (out_dir / "metrics.json").write_text(json.dumps(_finite(result), indent=1, sort_keys=False))
+    (out_dir / "provenance.json").write_text(
+        json.dumps(
+            {
+                "git": provenance.git_commit(),
+                "versions": provenance.versions(),
+                "machine": provenance.machine(),
+                "fingerprint": dataset.fingerprint,
+                "dataset_root": str(dataset.root),
+                "config": cfg,
+                "timing": timer.stages,
+            },
+            indent=1,
+        )
+    )
+    log.info(
+        "%s seed %s: rms_ln %.4f over %d test patches -> %s",
+        cue.name,
+        split.seed,
+        ev["metrics"]["all"]["rms_ln"],
+        ev["metrics"]["all"]["n_patches"],
+        out_dir,
+    )
+    return result
+
+
+def _finite(obj):
+    """NaN/inf -> None so metrics.json is strict JSON."""
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    return obj

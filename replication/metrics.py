@@ -1,0 +1,146 @@
+"""Depth error measures over valid patches, pooled per environment.
+
+The papers report an "RMS error" with no unit; we compute every plausible reading:
+
+- ``rms_ln``: root mean square of natural-log depth error (the default reading),
+- ``rms_log10``: the same in base-10 logarithms,
+- ``log10``: mean absolute base-10 log error,
+- ``rel``: mean relative error ``|pred - true| / true``,
+- ``rms_m``: root mean square error in metres,
+
+and each again as ``c1_<name>`` over the patches whose ground truth is below 70 m (the "C1"
+criterion of the Make3D literature). Values are pooled over patches: every valid patch of every
+image in an environment counts once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+METRIC_NAMES: tuple[str, ...] = ("rms_ln", "rms_log10", "log10", "rel", "rms_m")
+C1_MAX_DEPTH_M = 70.0
+
+
+def _sums(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
+    """Sums of the per-patch error terms of 1-D arrays ``pred`` and ``true`` (metres)."""
+    ln_err = np.log(pred) - np.log(true)
+    return {
+        "n": float(pred.size),
+        "sq_ln": float(np.sum(ln_err**2)),
+        "abs_log10": float(np.sum(np.abs(ln_err)) / np.log(10.0)),
+        "rel": float(np.sum(np.abs(pred - true) / true)),
+        "sq_m": float(np.sum((pred - true) ** 2)),
+    }
+
+
+def _from_sums(s: dict[str, float]) -> dict[str, float]:
+    n = s["n"]
+    if n == 0:
+        return {name: float("nan") for name in METRIC_NAMES}
+    rms_ln = np.sqrt(s["sq_ln"] / n)
+    return {
+        "rms_ln": float(rms_ln),
+        "rms_log10": float(rms_ln / np.log(10.0)),
+        "log10": s["abs_log10"] / n,
+        "rel": s["rel"] / n,
+        "rms_m": float(np.sqrt(s["sq_m"] / n)),
+    }
+
+
+def depth_errors(pred: np.ndarray, true: np.ndarray, valid: np.ndarray) -> dict[str, float]:
+    """All error measures of one set of patches, pooled.
+
+    Parameters
+    ----------
+    pred, true : np.ndarray
+        Predicted and true depth in metres, any shape (the same for both). ``pred`` must be > 0.
+    valid : np.ndarray of bool
+        Same shape: which patches have usable ground truth.
+
+    Returns
+    -------
+    dict
+        ``rms_ln``, ``rms_log10``, ``log10``, ``rel``, ``rms_m``, the ``c1_`` versions, and the
+        counts ``n_patches``, ``c1_n_patches``. Values are NaN when no patch is valid.
+    """
+    pred = np.asarray(pred, dtype=np.float64)
+    true = np.asarray(true, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    if pred.shape != true.shape or valid.shape != true.shape:
+        raise ValueError(
+            f"shapes differ: pred {pred.shape}, true {true.shape}, valid {valid.shape}"
+        )
+    p, t = pred[valid], true[valid]
+    if np.any(~(p > 0)):
+        raise ValueError("predicted depth must be positive and finite on valid patches")
+    out = _from_sums(_sums(p, t))
+    c1 = t < C1_MAX_DEPTH_M
+    out.update({f"c1_{k}": v for k, v in _from_sums(_sums(p[c1], t[c1])).items()})
+    out["n_patches"] = int(p.size)
+    out["c1_n_patches"] = int(c1.sum())
+    return out
+
+
+def evaluate(
+    pred: np.ndarray,
+    true: np.ndarray,
+    valid: np.ndarray,
+    categories: Sequence[str],
+    stems: Sequence[str] | None = None,
+) -> dict:
+    """Metrics per environment and overall, per image, and per patch row.
+
+    Parameters
+    ----------
+    pred, true : np.ndarray, shape (N, R, C)
+        Predicted and true depth grids of N test images, metres.
+    valid : np.ndarray of bool, shape (N, R, C)
+        Usable ground truth.
+    categories : sequence of str, length N
+        Environment of each image.
+    stems : sequence of str, length N, optional
+        Image names, kept in the per-image records.
+
+    Returns
+    -------
+    dict
+        ``metrics``: ``{"all": {...}, "<environment>": {...}}`` (pooled over patches, each with
+        ``n_images``); ``per_image``: one record per image; ``per_row``: ``{"rms_ln": [R]}``
+        pooled over all test images (NaN for a row without valid patches).
+    """
+    pred = np.asarray(pred, dtype=np.float64)
+    true = np.asarray(true, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    if pred.ndim != 3:
+        raise ValueError(f"expected (N, R, C) grids, got shape {pred.shape}")
+    n = pred.shape[0]
+    categories = list(categories)
+    if len(categories) != n:
+        raise ValueError(f"{len(categories)} categories for {n} images")
+    stems = list(stems) if stems is not None else [str(i) for i in range(n)]
+    cats = np.array(categories, dtype=object)
+
+    metrics: dict[str, dict] = {}
+    for name in ["all", *sorted(set(categories))]:
+        sel = np.ones(n, bool) if name == "all" else cats == name
+        m = depth_errors(pred[sel], true[sel], valid[sel])
+        m["n_images"] = int(sel.sum())
+        metrics[name] = m
+
+    per_image = []
+    for i in range(n):
+        rec = {"stem": stems[i], "category": categories[i]}
+        rec.update(depth_errors(pred[i], true[i], valid[i]))
+        per_image.append(rec)
+
+    # per patch row, pooled over images: vectorised over rows
+    safe_p = np.where(valid, pred, 1.0)
+    safe_t = np.where(valid, true, 1.0)
+    sq = np.where(valid, (np.log(safe_p) - np.log(safe_t)) ** 2, 0.0)
+    counts = valid.sum(axis=(0, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        row_rms = np.sqrt(sq.sum(axis=(0, 2)) / counts)
+    row_rms[counts == 0] = np.nan
+    return {"metrics": metrics, "per_image": per_image, "per_row": {"rms_ln": row_rms.tolist()}}

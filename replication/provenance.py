@@ -1,0 +1,78 @@
+"""What a run was made from: git commit, package versions, machine, timings."""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import time
+from contextlib import contextmanager
+from importlib import metadata
+from pathlib import Path
+
+PACKAGES = (
+    "make3d-replication",
+    "numpy",
+    "scipy",
+    "opencv-python-headless",
+    "pandas",
+    "hydra-core",
+    "omegaconf",
+    "pytest-benchmark",
+)
+
+
+def git_commit(repo: Path | None = None) -> dict:
+    """``{"commit": sha or None, "dirty": bool or None}`` of the checkout holding ``repo``."""
+    repo = Path(repo or Path(__file__).resolve().parent)
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=repo,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        return {"commit": sha, "dirty": bool(status.strip())}
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+
+
+def versions() -> dict[str, str | None]:
+    """Installed versions of the packages that shape the numbers."""
+    out: dict[str, str | None] = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def machine() -> dict:
+    """Processor, core count and OS of this machine."""
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+    }
+
+
+class StageTimer:
+    """Wall and CPU seconds of named stages: ``with timer("fit"): ...``."""
+
+    def __init__(self) -> None:
+        self.stages: dict[str, dict[str, float]] = {}
+
+    @contextmanager
+    def __call__(self, name: str):
+        w0, c0 = time.perf_counter(), time.process_time()
+        try:
+            yield
+        finally:
+            s = self.stages.setdefault(name, {"wall_s": 0.0, "cpu_s": 0.0})
+            s["wall_s"] += time.perf_counter() - w0
+            s["cpu_s"] += time.process_time() - c0

@@ -1,0 +1,76 @@
+"""Metrics on tiny hand-checkable inputs."""
+
+import numpy as np
+import pytest
+
+from replication.metrics import METRIC_NAMES, depth_errors, evaluate
+
+
+def test_perfect_prediction_has_zero_error():
+    d = np.array([[1.0, 2.0], [10.0, 80.0]])
+    m = depth_errors(d, d, np.ones_like(d, bool))
+    for k in METRIC_NAMES:
+        assert m[k] == 0.0
+    assert m["n_patches"] == 4
+
+
+def test_hand_computed_values():
+    true = np.array([1.0, 10.0])
+    pred = np.array([np.e, 10.0])  # ln errors 1 and 0
+    m = depth_errors(pred, true, np.array([True, True]))
+    assert m["rms_ln"] == pytest.approx(np.sqrt(0.5))
+    assert m["rms_log10"] == pytest.approx(np.sqrt(0.5) / np.log(10))
+    assert m["log10"] == pytest.approx(0.5 / np.log(10))
+    assert m["rel"] == pytest.approx((np.e - 1) / 2)
+    assert m["rms_m"] == pytest.approx(np.sqrt((np.e - 1) ** 2 / 2))
+
+
+def test_invalid_patches_are_ignored_and_c1_drops_far_ones():
+    true = np.array([2.0, 75.0, 5.0])
+    pred = np.array([2.0, 7.5, 500.0])
+    valid = np.array([True, True, False])
+    m = depth_errors(pred, true, valid)
+    assert m["n_patches"] == 2
+    assert m["rms_ln"] == pytest.approx(np.log(10) / np.sqrt(2))
+    # C1 keeps only ground truth < 70 m: the perfect first patch
+    assert m["c1_n_patches"] == 1
+    assert m["c1_rms_ln"] == 0.0
+
+
+def test_no_valid_patch_gives_nan():
+    m = depth_errors(np.ones(3), np.ones(3), np.zeros(3, bool))
+    assert np.isnan(m["rms_ln"]) and m["n_patches"] == 0
+
+
+def test_bad_inputs_raise():
+    with pytest.raises(ValueError, match="shapes differ"):
+        depth_errors(np.ones(3), np.ones(4), np.ones(3, bool))
+    with pytest.raises(ValueError, match="positive"):
+        depth_errors(np.array([0.0]), np.ones(1), np.ones(1, bool))
+
+
+def test_evaluate_pools_per_environment_and_row():
+    true = np.full((3, 2, 2), 10.0)
+    pred = true.copy()
+    pred[0] *= np.e  # image 0 (forest): ln error 1 everywhere
+    valid = np.ones_like(true, bool)
+    valid[2, 1, :] = False  # image 2 has no valid patch in row 1
+    ev = evaluate(pred, true, valid, ["forest", "campus", "campus"], stems=["a", "b", "c"])
+    m = ev["metrics"]
+    assert set(m) == {"all", "forest", "campus"}
+    assert m["forest"]["rms_ln"] == pytest.approx(1.0)
+    assert m["campus"]["rms_ln"] == 0.0
+    # pooled over patches, not averaged over images: 4 of 10 valid patches have error 1
+    assert m["all"]["rms_ln"] == pytest.approx(np.sqrt(4 / 10))
+    assert m["all"]["n_images"] == 3 and m["campus"]["n_images"] == 2
+    assert [r["stem"] for r in ev["per_image"]] == ["a", "b", "c"]
+    assert ev["per_image"][0]["rms_ln"] == pytest.approx(1.0)
+    # per row: row 0 has 6 patches (2 with error 1), row 1 has 4 (2 with error 1)
+    assert ev["per_row"]["rms_ln"] == pytest.approx([np.sqrt(2 / 6), np.sqrt(2 / 4)])
+
+
+def test_evaluate_rejects_wrong_rank_and_counts():
+    with pytest.raises(ValueError, match="N, R, C"):
+        evaluate(np.ones((2, 2)), np.ones((2, 2)), np.ones((2, 2), bool), ["a", "b"])
+    with pytest.raises(ValueError, match="categories"):
+        evaluate(np.ones((2, 1, 1)), np.ones((2, 1, 1)), np.ones((2, 1, 1), bool), ["a"])
