@@ -38,9 +38,58 @@ format: $(STAMP) ## apply ruff format and fixes
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
-synthetic: $(STAMP) ## generate the embedded synthetic Make3D set (cached)
+ifeq ($(strip $(DATA)),)
+DATA_ROOT := $(SYNTH_DIR)
+DATA_ARGS := dataset=synthetic dataset.root=$(SYNTH_DIR)
+else
+DATA_ROOT := $(DATA)
+DATA_ARGS := dataset=make3d dataset.root=$(DATA)
+endif
+
+synthetic: $(STAMP) ## generate the embedded synthetic Make3D set once (cached in data/)
 	@if [ -f $(SYNTH_DIR)/synthetic.json ]; then echo "synthetic set cached in $(SYNTH_DIR)"; \
 	else $(PY) -m replication data synthesize --out $(SYNTH_DIR) --n 400 --seed 0; fi
+
+data: $(STAMP)
+	@if [ -z "$(strip $(DATA))" ]; then $(MAKE) --no-print-directory synthetic; fi
+	$(PY) -m replication extract $(DATA_ROOT) --cache .cache/features
+
+sweep: data ## run every variant over 5 split seeds (SEEDS=0,1,2,3,4) into RUNS_DIR
+	rm -rf $(RUNS_DIR)
+	$(PY) -m replication.run -m +experiment=all_variants split.seed=$(SEEDS) $(DATA_ARGS) \
+	  hydra.sweep.dir=$(RUNS_DIR)
+
+bench: $(STAMP) ## run the benchmarks, JSON into reports/benchmarks/
+	@mkdir -p $(BENCH_DIR)
+	$(PY) -m pytest tests/benchmarks -q -o addopts="" -p no:cacheprovider --benchmark-only \
+	  --benchmark-json=$(BENCH_DIR)/benchmarks.json --benchmark-min-rounds=5 \
+	  --benchmark-storage=file://$(BENCH_DIR)/storage --benchmark-autosave
+
+bench-short: $(STAMP) ## the benchmarks in a short mode (CI): few rounds, JSON into reports/benchmarks/
+	@mkdir -p $(BENCH_DIR)
+	$(PY) -m pytest tests/benchmarks -q -o addopts="" -p no:cacheprovider --benchmark-only \
+	  --benchmark-json=$(BENCH_DIR)/benchmarks.json --benchmark-min-rounds=1 \
+	  --benchmark-max-time=0.5 --benchmark-warmup=off
+
+BENCH_BASE ?=
+bench-compare: $(STAMP) ## compare with the last `make bench` run (or BENCH_BASE=NNNN); fails on +25% median
+	$(PY) -m pytest tests/benchmarks -q -o addopts="" -p no:cacheprovider --benchmark-only \
+	  --benchmark-storage=file://$(BENCH_DIR)/storage $(if $(BENCH_BASE),--benchmark-compare=$(BENCH_BASE),--benchmark-compare) \
+	  --benchmark-compare-fail=median:25% --benchmark-min-rounds=5
+
+report: $(STAMP) ## build reports/REPORT.md from RUNS_DIR and the benchmark JSON
+	$(PY) -m replication report --runs $(RUNS_DIR) --out reports/REPORT.md --benchmarks $(BENCH_DIR)/benchmarks.json
+
+replicate: $(STAMP) ## set up, build the data (DATA=DIR for a real Make3D folder), sweep, benchmark, report
+	@start=$$(date +%s); \
+	$(MAKE) --no-print-directory sweep && $(MAKE) --no-print-directory bench && \
+	$(MAKE) --no-print-directory report && echo "replicate: done in $$(( $$(date +%s) - start )) s; see reports/REPORT.md"
+
+check: $(STAMP) ## accuracy regression gate: small fixed run of every variant vs tests/baselines/
+	$(PY) -m replication.check --baseline tests/baselines/check.json
+
+baseline: $(STAMP) ## rewrite the accuracy baseline on purpose (review the diff)
+	$(PY) -m replication.check --baseline tests/baselines/check.json --update
 
 clean: ## remove generated runs and caches (keeps .venv and data/)
 	rm -rf outputs multirun .cache reports/runs
