@@ -122,7 +122,7 @@ def make_run_split(dataset, sp: Mapping):
     """The configured split of ``dataset``: from ``split.file`` or drawn from ``split.seed``."""
     from replication.data.splits import load_split, make_split
 
-    stems = list(dataset.stems)
+    stems = list(dataset.stems())
     if sp.get("file"):
         return load_split(Path(sp["file"]), stems=stems)
     cats = dataset.categories if sp.get("stratify", True) else None
@@ -293,7 +293,7 @@ def run_experiment(cfg: Mapping | Any, out_dir: Path) -> dict:
     log.info(
         "%s: %d pairs, split %d/%d (seed %s), cue %s",
         dataset.root,
-        len(dataset.stems),
+        len(dataset.stems()),
         len(split.train),
         len(split.test),
         split.seed,

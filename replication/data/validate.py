@@ -1,0 +1,395 @@
+"""Per-file checks of a Make3D data set, and the ``data verify`` command.
+
+The checks here read as little as they can: an image is judged by its start/end markers and
+its frame header (no pixel decode), a depth file by its ``Position3DGrid`` variable.
+:func:`verify_main` adds a full decode of every image on top.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import sys
+from collections import Counter
+from collections.abc import Hashable, Mapping
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import IO, TypeVar
+
+import numpy as np
+import scipy.io
+
+from replication.errors import ConfigError, DataError
+
+T = TypeVar("T", bound=Hashable)
+
+JPEG_SOI = b"\xff\xd8"
+JPEG_EOI = b"\xff\xd9"
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_IEND = b"IEND\xaeB`\x82"
+# Some writers pad files after the end marker; that padding is harmless.
+_PADDING = b"\x00 \t\r\n\x0b\x0c"
+# Bytes read from the end of a file to find its end marker behind any padding.
+_TAIL_BYTES = 4096
+# Frame-header markers SOF0..SOF15 (C4 = DHT, C8 = JPG, CC = DAC are not frame headers).
+_JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+GRID_VARIABLE = "Position3DGrid"
+DEPTH_CHANNEL = 3  # Euclidean depth d (m), the channel everyone evaluates on
+
+
+class FileProblem(DataError):
+    """One file is unusable; carries the file and the reason separately.
+
+    Parameters
+    ----------
+    path : Path
+        The offending file.
+    reason : str
+        What is wrong with it, without the file name.
+    """
+
+    def __init__(self, path: Path, reason: str) -> None:
+        super().__init__(f"{path}: {reason}")
+        self.path = Path(path)
+        self.reason = reason
+
+
+# --- images -------------------------------------------------------------------------------
+
+
+def image_marker_problem(head: bytes, tail: bytes) -> str | None:
+    """Return why an image's start/end markers are wrong, or None when they look whole.
+
+    OpenCV decodes a truncated JPEG into a half-grey image without complaint, so truncation is
+    detected here instead: a JPEG must start with SOI (FF D8) and end with EOI (FF D9), a PNG
+    must start with its signature and end with the IEND chunk; trailing zero/whitespace padding
+    is allowed.
+
+    Parameters
+    ----------
+    head : bytes
+        The first bytes of the file (at least 8).
+    tail : bytes
+        The last bytes of the file (a few KiB is plenty).
+    """
+    if not head:
+        return "empty file"
+    end = tail.rstrip(_PADDING)
+    if head.startswith(JPEG_SOI):
+        return None if end.endswith(JPEG_EOI) else "truncated JPEG: no end-of-image marker (FF D9)"
+    if head.startswith(PNG_SIGNATURE):
+        return None if end.endswith(PNG_IEND) else "truncated PNG: no IEND chunk at the end"
+    return f"not a JPEG or PNG file (starts with {head[:4].hex(' ')})"
+
+
+def _jpeg_frame_size(f: IO[bytes]) -> tuple[int, int] | str:
+    """Walk the JPEG marker segments from byte 2 to the frame header; (H, W) or a reason."""
+    f.seek(2)
+    for _ in range(10_000):  # a real header has a few dozen segments; bound a corrupt one
+        if f.read(1) != b"\xff":
+            return f"corrupt JPEG header: no marker at byte {f.tell() - 1}"
+        code = f.read(1)
+        while code == b"\xff":  # fill bytes before a marker
+            code = f.read(1)
+        if not code:
+            return "truncated JPEG header"
+        marker = code[0]
+        if marker == 0x01 or 0xD0 <= marker <= 0xD7:  # stand-alone markers carry no length
+            continue
+        if marker in (0xD9, 0xDA):
+            return "JPEG has no frame header (SOF) before its image data"
+        raw_len = f.read(2)
+        if len(raw_len) < 2 or int.from_bytes(raw_len, "big") < 2:
+            return "corrupt JPEG header: bad segment length"
+        length = int.from_bytes(raw_len, "big")
+        if marker in _JPEG_SOF:
+            sof = f.read(5)
+            if len(sof) < 5:
+                return "truncated JPEG frame header"
+            height, width = int.from_bytes(sof[1:3], "big"), int.from_bytes(sof[3:5], "big")
+            if height == 0 or width == 0:
+                return f"JPEG frame header gives size {width} x {height} px"
+            return height, width
+        f.seek(length - 2, os.SEEK_CUR)
+    return "corrupt JPEG header: too many segments"
+
+
+def check_image_file(path: Path) -> tuple[int, int]:
+    """Cheap check of an image file: end markers and frame header, no pixel decode.
+
+    Parameters
+    ----------
+    path : Path
+        A JPEG or PNG file.
+
+    Returns
+    -------
+    tuple of int
+        (H, W), the image size in pixels from the JPEG SOF or PNG IHDR header.
+
+    Raises
+    ------
+    FileProblem
+        The file cannot be read, is truncated, or is not a JPEG/PNG.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            head = f.read(64)
+            f.seek(max(0, size - _TAIL_BYTES))
+            tail = f.read()
+            problem = image_marker_problem(head, tail)
+            if problem is not None:
+                raise FileProblem(path, problem)
+            if head.startswith(PNG_SIGNATURE):
+                if head[12:16] != b"IHDR" or len(head) < 24:
+                    raise FileProblem(path, "corrupt PNG: no IHDR chunk first")
+                width, height = (
+                    int.from_bytes(head[16:20], "big"),
+                    int.from_bytes(head[20:24], "big"),
+                )
+                shape: tuple[int, int] | str = (height, width)
+            else:
+                shape = _jpeg_frame_size(f)
+    except OSError as exc:
+        raise FileProblem(path, f"cannot read the file ({exc.strerror or exc})") from exc
+    if isinstance(shape, str):
+        raise FileProblem(path, shape)
+    return shape
+
+
+# --- depth --------------------------------------------------------------------------------
+
+
+def check_max_depth(max_depth: float) -> float:
+    """Return ``max_depth`` as a float; ConfigError unless it is a positive finite number (m)."""
+    try:
+        value = float(max_depth)
+    except (TypeError, ValueError):
+        raise ConfigError(f"max_depth must be a number of metres, got {max_depth!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"max_depth must be a positive number of metres, got {max_depth!r}")
+    return value
+
+
+def read_position_grid(path: Path, raw: bytes | None = None) -> np.ndarray:
+    """Read and check the ``Position3DGrid`` variable of a Make3D depth file.
+
+    Parameters
+    ----------
+    path : Path
+        The ``depth_sph_corr-<stem>.mat`` file (MATLAB v5).
+    raw : bytes, optional
+        The file's bytes, when the caller has read them already (saves a second read).
+
+    Returns
+    -------
+    np.ndarray
+        The grid as stored, shape (R, C, K) with K >= 4 channels (Y, X, Z, d in metres).
+
+    Raises
+    ------
+    FileProblem
+        Not a MAT file, no ``Position3DGrid``, not numeric, not 3-D, or fewer than 4 channels.
+    """
+    path = Path(path)
+    try:
+        if raw is None:
+            raw = path.read_bytes()
+    except OSError as exc:
+        raise FileProblem(path, f"cannot read the file ({exc.strerror or exc})") from exc
+    if raw[:4] == b"\x89HDF" or b"MATLAB 7.3" in raw[:128]:
+        raise FileProblem(path, "MATLAB v7.3 (HDF5) files are not supported; save with -v7")
+    try:
+        contents = scipy.io.loadmat(io.BytesIO(raw), variable_names=[GRID_VARIABLE])
+    except Exception as exc:  # scipy raises many types (ValueError, MatReadError, zlib ...)
+        raise FileProblem(path, f"not a readable MATLAB .mat file ({exc})") from None
+    if GRID_VARIABLE not in contents:
+        try:
+            names = sorted(name for name, _, _ in scipy.io.whosmat(io.BytesIO(raw)))
+        except Exception:
+            names = []
+        found = ", ".join(names) if names else "nothing"
+        raise FileProblem(path, f"no {GRID_VARIABLE} variable (found: {found})")
+    grid = contents[GRID_VARIABLE]
+    if not (isinstance(grid, np.ndarray) and np.issubdtype(grid.dtype, np.number)):
+        raise FileProblem(path, f"{GRID_VARIABLE} is not a numeric array")
+    if grid.ndim != 3:
+        raise FileProblem(
+            path, f"{GRID_VARIABLE} has shape {grid.shape}; expected 3-D (rows, columns, 4)"
+        )
+    if grid.shape[2] <= DEPTH_CHANNEL:
+        raise FileProblem(
+            path, f"{GRID_VARIABLE} has {grid.shape[2]} channels; expected at least 4 (Y, X, Z, d)"
+        )
+    if grid.shape[0] == 0 or grid.shape[1] == 0:
+        raise FileProblem(path, f"{GRID_VARIABLE} is empty, shape {grid.shape}")
+    return grid
+
+
+def valid_depth_mask(depth: np.ndarray, max_depth: float) -> np.ndarray:
+    """Boolean mask of usable depths: finite, > 0 and <= ``max_depth`` (same shape as ``depth``).
+
+    Call it on the stored (float64) values: after a cast to float32, 81.9 becomes 81.900002 and
+    would fail ``<= 81.9``.
+    """
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(depth) & (depth > 0) & (depth <= max_depth)
+
+
+# --- data-set level -----------------------------------------------------------------------
+
+
+def read_categories(path: Path) -> dict[str, str]:
+    """Read a ``categories.csv`` (columns ``stem,category``; other columns are ignored).
+
+    Parameters
+    ----------
+    path : Path
+        The CSV file, UTF-8 (a byte-order mark is allowed).
+
+    Returns
+    -------
+    dict of str to str
+        stem -> category, in file order; a row with an empty category maps to "".
+
+    Raises
+    ------
+    DataError
+        The file is missing or unreadable, lacks the two columns, or names a stem twice with
+        different categories.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise DataError(f"{path}: categories file does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: cannot read the categories file ({exc})") from None
+    rows = csv.reader(io.StringIO(text))
+    header = [h.strip().lower() for h in next(rows, [])]
+    if "stem" not in header or "category" not in header:
+        raise DataError(f"{path}: the first row must name the columns 'stem' and 'category'")
+    i_stem, i_cat = header.index("stem"), header.index("category")
+    mapping: dict[str, str] = {}
+    for line, row in enumerate(rows, start=2):
+        if not any(cell.strip() for cell in row):
+            continue
+        stem = row[i_stem].strip() if i_stem < len(row) else ""
+        category = row[i_cat].strip() if i_cat < len(row) else ""
+        if not stem:
+            raise DataError(f"{path}: row {line} has no stem")
+        if stem in mapping and mapping[stem] != category:
+            raise DataError(
+                f"{path}: row {line} gives stem {stem} category {category!r}, "
+                f"an earlier row gave {mapping[stem]!r}"
+            )
+        mapping[stem] = category
+    return mapping
+
+
+def majority(values: Mapping[str, T]) -> T | None:
+    """The most common value of ``values`` (ties: the one seen first); None when empty."""
+    counts = Counter(values.values())
+    return counts.most_common(1)[0][0] if counts else None
+
+
+# --- the verify command -------------------------------------------------------------------
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def verify_main(
+    root: Path | str, categories: Path | str | None = None, max_depth: float = 81.9
+) -> int:
+    """Fully check every image/depth pair under ``root`` and print one table row per stem.
+
+    Runs the checks of :func:`replication.data.make3d.open_dataset` and also decodes every
+    image completely (a tqdm bar on a terminal). Prints a table (stem, image, depth, category,
+    status) and a summary line such as ``"400 valid pairs in 4 environments (forest 100, ...);
+    0 bad files"``.
+
+    Parameters
+    ----------
+    root : Path or str
+        The data set folder (flat or Make3D archive sub-folders).
+    categories : Path or str, optional
+        A ``categories.csv``; default ``root/categories.csv`` when it exists.
+    max_depth : float
+        Depths above this (metres) are invalid.
+
+    Returns
+    -------
+    int
+        0 when every file is good (category-file warnings allowed), 1 when any file is bad.
+
+    Raises
+    ------
+    DataError
+        ``root`` is missing or holds no Make3D files at all, or the categories file is unusable.
+    """
+    from tabulate import tabulate
+    from tqdm import tqdm
+
+    # Imported here: make3d imports this module's checks.
+    from replication.data.make3d import BadFile, load_image, scan_dataset
+
+    scan = scan_dataset(root, categories=categories, max_depth=max_depth)
+    to_decode = [r for r in scan.records if r.image_shape is not None and r.image is not None]
+
+    def decode(record):  # full decode: catches corrupt data that the markers do not reveal
+        try:
+            shape = load_image(record.image).shape[:2]
+        except DataError as exc:
+            return BadFile(record.image, getattr(exc, "reason", str(exc)))
+        if shape != record.image_shape:
+            return BadFile(record.image, f"decodes to {shape}, header says {record.image_shape}")
+        return None
+
+    workers = min(4, os.cpu_count() or 1)
+    with ThreadPoolExecutor(workers) as pool:  # OpenCV releases the GIL while decoding
+        results = list(
+            tqdm(
+                pool.map(decode, to_decode),
+                total=len(to_decode),
+                desc="decoding images",
+                unit="img",
+                disable=not sys.stderr.isatty(),
+            )
+        )
+    for record, bad in zip(to_decode, results, strict=True):
+        if bad is not None:
+            record.problems.append(bad)
+
+    def rel(p: Path | None) -> str:
+        if p is None:
+            return "-"
+        try:
+            return str(p.relative_to(scan.root))
+        except ValueError:
+            return str(p)
+
+    table = []
+    for r in scan.records:
+        status = "ok" if r.ok else "; ".join(f"{rel(b.path)}: {b.reason}" for b in r.problems)
+        table.append([r.stem, rel(r.image), rel(r.depth), r.category or "-", status])
+    for w in scan.warnings:
+        table.append(["-", "-", "-", "-", f"warning: {rel(w.path)}: {w.reason}"])
+    print(tabulate(table, headers=["stem", "image", "depth", "category", "status"]))
+
+    good = [r for r in scan.records if r.ok]
+    counts = Counter(r.category for r in good)
+    envs = ", ".join(f"{c} {n}" for c, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+    n_bad = len({b.path for r in scan.records for b in r.problems})
+    summary = f"{_plural(len(good), 'valid pair')} in {_plural(len(counts), 'environment')}"
+    summary += f" ({envs}); " if envs else "; "
+    summary += _plural(n_bad, "bad file")
+    if scan.warnings:
+        summary += f", {_plural(len(scan.warnings), 'warning')}"
+    print(summary)
+    return 1 if n_bad else 0

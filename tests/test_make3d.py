@@ -1,0 +1,361 @@
+"""Tests of replication.data.make3d: reading files, discovery, open_dataset, fingerprint."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import scipy.io
+
+from replication.data.fingerprint import dataset_fingerprint
+from replication.data.make3d import BadFile, Pair, load_depth, load_image, open_dataset
+from replication.errors import ConfigError, DataError
+from tests.make3d_fixtures import (
+    STEMS,
+    ramp_depth,
+    truncate,
+    write_categories,
+    write_dataset,
+    write_depth,
+    write_image,
+    write_pair,
+)
+
+# --- load_image ---------------------------------------------------------------------------
+
+
+def test_load_image_shape_dtype_and_colour_order(tmp_path):
+    bgr = np.zeros((8, 6, 3), np.uint8)
+    bgr[..., 0] = 255  # pure blue in OpenCV's BGR order
+    path = tmp_path / "img-x.png"
+    cv2.imwrite(str(path), bgr)
+    rgb = load_image(path)
+    assert rgb.shape == (8, 6, 3) and rgb.dtype == np.uint8
+    assert rgb[0, 0].tolist() == [0, 0, 255]  # blue lands in the last (B) channel of RGB
+
+
+def test_load_image_jpeg_smoke(tmp_path):
+    path = write_image(tmp_path / "img-a.jpg", (46, 30))
+    assert load_image(path).shape == (46, 30, 3)
+
+
+def test_load_image_accepts_trailing_padding(tmp_path):
+    path = write_image(tmp_path / "img-a.jpg")
+    path.write_bytes(path.read_bytes() + b"\x00" * 100 + b" \n")
+    assert load_image(path).shape == (46, 30, 3)
+
+
+@pytest.mark.parametrize("suffix", [".jpg", ".png"])
+def test_load_image_truncated_raises_naming_file(tmp_path, suffix):
+    path = truncate(write_image(tmp_path / f"img-a{suffix}"), 0.6)
+    with pytest.raises(DataError, match=r"img-a\..*truncated"):
+        load_image(path)
+
+
+def test_load_image_garbage_and_missing(tmp_path):
+    path = tmp_path / "img-a.jpg"
+    path.write_bytes(b"hello, not an image")
+    with pytest.raises(DataError, match="not a JPEG or PNG"):
+        load_image(path)
+    with pytest.raises(DataError, match="cannot read"):
+        load_image(tmp_path / "img-missing.jpg")
+
+
+def test_load_image_undecodable_despite_markers(tmp_path):
+    path = tmp_path / "img-a.jpg"
+    path.write_bytes(b"\xff\xd8" + b"\x00" * 50 + b"\xff\xd9")
+    with pytest.raises(DataError, match="cannot decode"):
+        load_image(path)
+
+
+# --- load_depth ---------------------------------------------------------------------------
+
+
+def test_load_depth_values_and_mask(tmp_path):
+    depth = np.array([[np.nan, -1.0, 0.0], [5.0, 81.9, 82.0]])
+    path = write_depth(tmp_path / "d.mat", depth)
+    d, valid = load_depth(path)
+    assert d.dtype == np.float32 and valid.dtype == bool and d.shape == valid.shape == (2, 3)
+    # 81.9 itself is valid: the mask is taken before the float32 cast.
+    assert valid.tolist() == [[False, False, False], [True, True, False]]
+    assert d[1, 0] == np.float32(5.0)
+
+
+def test_load_depth_takes_channel_four(tmp_path):
+    grid = np.zeros((2, 2, 4))
+    grid[..., 2] = 9.0  # projective depth Z: must not be used
+    grid[..., 3] = [[1.0, 2.0], [3.0, 4.0]]
+    scipy.io.savemat(str(tmp_path / "d.mat"), {"Position3DGrid": grid})
+    d, valid = load_depth(tmp_path / "d.mat", max_depth=3.5)
+    assert d.tolist() == [[1.0, 2.0], [3.0, 4.0]]
+    assert valid.tolist() == [[True, True], [True, False]]
+
+
+@pytest.mark.parametrize(
+    ("contents", "message"),
+    [
+        ({"Other": np.zeros((2, 2, 4))}, r"no Position3DGrid variable \(found: Other\)"),
+        ({"Position3DGrid": np.zeros((2, 8))}, "expected 3-D"),
+        ({"Position3DGrid": np.zeros((2, 2, 3))}, "3 channels; expected at least 4"),
+    ],
+)
+def test_load_depth_bad_contents(tmp_path, contents, message):
+    path = tmp_path / "depth_sph_corr-a.mat"
+    scipy.io.savemat(str(path), contents)
+    with pytest.raises(DataError, match=message):
+        load_depth(path)
+
+
+def test_load_depth_not_a_mat_file(tmp_path):
+    path = tmp_path / "depth_sph_corr-a.mat"
+    path.write_bytes(b"definitely not MATLAB" * 10)
+    with pytest.raises(DataError, match=r"depth_sph_corr-a\.mat: not a readable MATLAB"):
+        load_depth(path)
+
+
+def test_load_depth_bad_max_depth(tmp_path):
+    with pytest.raises(ConfigError, match="max_depth"):
+        load_depth(write_depth(tmp_path / "d.mat"), max_depth=-1)
+
+
+# --- open_dataset: good data --------------------------------------------------------------
+
+
+def test_open_dataset_flat(tmp_path):
+    write_dataset(tmp_path)
+    ds = open_dataset(tmp_path)
+    assert ds.stems() == sorted(STEMS)
+    assert len(ds) == 3 and ds.skipped == []
+    assert ds.grid_shape == (5, 6) and ds.image_shape == (46, 30)
+    assert set(ds.categories.values()) == {"all"}
+    assert isinstance(ds.pairs[0], Pair) and ds.pairs[0].category == "all"
+    assert ds.load_image(STEMS[1]).shape == (46, 30, 3)
+    depth, valid = ds.load_depth(STEMS[1])
+    np.testing.assert_allclose(depth, ramp_depth((5, 6)), rtol=1e-6)
+    assert valid.all()
+    with pytest.raises(DataError, match="not a valid pair"):
+        ds.load_image("nope")
+
+
+def test_open_dataset_archive_layout(tmp_path):
+    write_pair(tmp_path, "a-p-1t000", image_dir="Train400Img", depth_dir="Gridlaserdata")
+    write_pair(tmp_path, "b-p-2t000", image_dir="Test134", depth_dir="Test134Depth")
+    write_pair(tmp_path, "c-p-3t000", image_dir="x/y/deep", depth_dir="", image_suffix=".jpeg")
+    write_pair(tmp_path / ".hidden", "d-p-4t000")  # hidden folders are not searched
+    ds = open_dataset(tmp_path)
+    assert ds.stems() == ["a-p-1t000", "b-p-2t000", "c-p-3t000"]
+    assert ds.pair("b-p-2t000").image.parent.name == "Test134"
+
+
+def test_open_dataset_categories_file(tmp_path):
+    write_dataset(tmp_path)
+    write_categories(tmp_path, {STEMS[0]: "forest", STEMS[1]: "campus", STEMS[2]: "forest"})
+    ds = open_dataset(tmp_path)
+    assert ds.categories[STEMS[0]] == "forest" and ds.categories[STEMS[1]] == "campus"
+    assert ds.environments() == {"forest": 2, "campus": 1}
+
+
+def test_open_dataset_categories_mapping_and_path(tmp_path):
+    write_dataset(tmp_path)
+    mapping = dict.fromkeys(STEMS, "indoor")
+    assert set(open_dataset(tmp_path, categories=mapping).categories.values()) == {"indoor"}
+    path = write_categories(tmp_path / "labels", mapping, name="envs.csv")
+    assert set(open_dataset(tmp_path, categories=path).categories.values()) == {"indoor"}
+    with pytest.raises(DataError, match="categories file does not exist"):
+        open_dataset(tmp_path, categories=tmp_path / "missing.csv")
+
+
+# --- open_dataset: one test per kind of bad input -----------------------------------------
+
+
+def _only_bad(tmp_path, match):
+    """open_dataset raises naming ``match``; in skip mode the two good stems survive."""
+    with pytest.raises(DataError, match=match):
+        open_dataset(tmp_path)
+    ds = open_dataset(tmp_path, on_bad="skip")
+    assert ds.stems() == sorted(STEMS[:2])
+    return ds
+
+
+def test_bad_truncated_jpeg(tmp_path):
+    write_dataset(tmp_path)
+    truncate(tmp_path / f"img-{STEMS[2]}.jpg", 0.7)
+    ds = _only_bad(tmp_path, r"img-060705.*\.jpg: truncated JPEG")
+    assert ds.skipped == [
+        BadFile(tmp_path / f"img-{STEMS[2]}.jpg", "truncated JPEG: no end-of-image marker (FF D9)")
+    ]
+
+
+def test_bad_undecodable_image(tmp_path):
+    write_dataset(tmp_path)
+    (tmp_path / f"img-{STEMS[2]}.jpg").write_bytes(b"GIF89a not a jpeg")
+    _only_bad(tmp_path, "not a JPEG or PNG file")
+
+
+def test_bad_jpeg_without_frame_header(tmp_path):
+    write_dataset(tmp_path)
+    (tmp_path / f"img-{STEMS[2]}.jpg").write_bytes(b"\xff\xd8\xff\xda\x00\x02\xff\xd9")
+    _only_bad(tmp_path, r"no frame header \(SOF\)")
+
+
+def test_bad_missing_position_grid(tmp_path):
+    write_dataset(tmp_path)
+    write_depth(tmp_path / f"depth_sph_corr-{STEMS[2]}.mat", variable="Grid")
+    _only_bad(tmp_path, "no Position3DGrid variable")
+
+
+def test_bad_not_a_mat_file(tmp_path):
+    write_dataset(tmp_path)
+    (tmp_path / f"depth_sph_corr-{STEMS[2]}.mat").write_text("nonsense" * 20)
+    _only_bad(tmp_path, "not a readable MATLAB .mat file")
+
+
+def test_bad_wrong_rank(tmp_path):
+    write_dataset(tmp_path)
+    scipy.io.savemat(
+        str(tmp_path / f"depth_sph_corr-{STEMS[2]}.mat"), {"Position3DGrid": np.ones((5, 6))}
+    )
+    _only_bad(tmp_path, r"shape \(5, 6\); expected 3-D")
+
+
+def test_bad_channel_count(tmp_path):
+    write_dataset(tmp_path)
+    scipy.io.savemat(
+        str(tmp_path / f"depth_sph_corr-{STEMS[2]}.mat"), {"Position3DGrid": np.ones((5, 6, 2))}
+    )
+    _only_bad(tmp_path, "2 channels; expected at least 4")
+
+
+def test_bad_grid_shape_minority(tmp_path):
+    write_dataset(tmp_path)
+    write_depth(tmp_path / f"depth_sph_corr-{STEMS[2]}.mat", grid_shape=(7, 6))
+    ds = _only_bad(tmp_path, r"depth grid \(R, C\) \(7, 6\) differs from the data set's \(5, 6\)")
+    assert ds.grid_shape == (5, 6)
+
+
+def test_bad_image_size_minority(tmp_path):
+    write_dataset(tmp_path)
+    write_image(tmp_path / f"img-{STEMS[2]}.jpg", (30, 46))
+    _only_bad(tmp_path, r"image size \(H, W\) \(30, 46\) differs from the data set's \(46, 30\)")
+
+
+def test_bad_all_invalid_depth(tmp_path):
+    write_dataset(tmp_path)
+    depth = np.full((5, 6), np.nan)
+    depth[0, :3] = [0.0, -2.0, 100.0]
+    write_depth(tmp_path / f"depth_sph_corr-{STEMS[2]}.mat", depth)
+    _only_bad(tmp_path, "no valid depth")
+
+
+def test_bad_image_without_depth(tmp_path):
+    write_dataset(tmp_path)
+    (tmp_path / f"depth_sph_corr-{STEMS[2]}.mat").unlink()
+    _only_bad(tmp_path, f"img-{STEMS[2]}.jpg: no depth file depth_sph_corr-{STEMS[2]}.mat")
+
+
+def test_bad_depth_without_image(tmp_path):
+    write_dataset(tmp_path)
+    (tmp_path / f"img-{STEMS[2]}.jpg").unlink()
+    _only_bad(tmp_path, f"depth_sph_corr-{STEMS[2]}.mat: no image img-{STEMS[2]}.jpg")
+
+
+def test_bad_duplicate_stem(tmp_path):
+    write_dataset(tmp_path)
+    write_image(tmp_path / "Test134" / f"img-{STEMS[2]}.jpg")
+    _only_bad(tmp_path, f"stem {STEMS[2]} appears twice")
+
+
+def test_bad_stem_without_category(tmp_path):
+    write_dataset(tmp_path)
+    write_categories(tmp_path, {STEMS[0]: "forest", STEMS[1]: "campus"})
+    _only_bad(tmp_path, f"stem {STEMS[2]} has no row in .*categories.csv")
+
+
+def test_bad_empty_category(tmp_path):
+    write_dataset(tmp_path)
+    write_categories(tmp_path, {STEMS[0]: "forest", STEMS[1]: "campus", STEMS[2]: " "})
+    _only_bad(tmp_path, f"stem {STEMS[2]} has an empty category")
+
+
+def test_category_row_for_unknown_stem_is_a_warning(tmp_path):
+    write_dataset(tmp_path)
+    path = write_categories(tmp_path, {**dict.fromkeys(STEMS, "forest"), "ghost-p-1t0": "campus"})
+    ds = open_dataset(tmp_path)  # a warning does not raise
+    assert ds.stems() == sorted(STEMS)
+    expected = BadFile(path, "names stem ghost-p-1t0, which is not in the data", "warning")
+    assert ds.skipped == ds.warnings == [expected]
+
+
+def test_bad_categories_file_header(tmp_path):
+    write_dataset(tmp_path)
+    (tmp_path / "categories.csv").write_text("name,env\na,b\n")
+    with pytest.raises(DataError, match=r"categories\.csv: the first row must name"):
+        open_dataset(tmp_path)
+
+
+def test_raise_lists_every_bad_file(tmp_path):
+    write_dataset(tmp_path)
+    truncate(tmp_path / f"img-{STEMS[1]}.jpg")
+    (tmp_path / f"depth_sph_corr-{STEMS[2]}.mat").unlink()
+    with pytest.raises(DataError) as info:
+        open_dataset(tmp_path)
+    message = str(info.value)
+    assert "2 problem(s)" in message
+    assert f"img-{STEMS[1]}.jpg: truncated JPEG" in message
+    assert f"img-{STEMS[2]}.jpg: no depth file" in message
+    ds = open_dataset(tmp_path, on_bad="skip")
+    assert ds.stems() == [STEMS[0]] and len(ds.skipped) == 2
+
+
+def test_all_bad_raises_even_when_skipping(tmp_path):
+    write_pair(tmp_path, STEMS[0])
+    truncate(tmp_path / f"img-{STEMS[0]}.jpg")
+    with pytest.raises(DataError, match="no valid image/depth pair"):
+        open_dataset(tmp_path, on_bad="skip")
+
+
+def test_empty_folder(tmp_path):
+    (tmp_path / "unrelated.txt").write_text("x")
+    with pytest.raises(DataError, match=f"no Make3D image/depth pairs found in {tmp_path}"):
+        open_dataset(tmp_path)
+
+
+def test_missing_root(tmp_path):
+    with pytest.raises(DataError, match="does not exist"):
+        open_dataset(tmp_path / "nowhere")
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(DataError, match="is not a folder"):
+        open_dataset(tmp_path / "file")
+
+
+def test_invalid_on_bad(tmp_path):
+    write_dataset(tmp_path)
+    with pytest.raises(ConfigError, match="on_bad must be 'raise' or 'skip', got 'ignore'"):
+        open_dataset(tmp_path, on_bad="ignore")
+
+
+# --- fingerprint --------------------------------------------------------------------------
+
+
+def test_fingerprint_stable_and_sensitive(tmp_path):
+    write_dataset(tmp_path)
+    first = open_dataset(tmp_path).fingerprint
+    assert len(first) == 64 and int(first, 16) >= 0
+    assert open_dataset(tmp_path).fingerprint == first
+    ds = open_dataset(tmp_path)
+    assert dataset_fingerprint(ds.pairs) == first  # recomputed from disk: same
+    # Same size, one depth value changed.
+    write_depth(tmp_path / f"depth_sph_corr-{STEMS[0]}.mat", ramp_depth() + 0.5)
+    second = open_dataset(tmp_path).fingerprint
+    assert second != first
+    # A re-encoded image (different pixels).
+    write_image(tmp_path / f"img-{STEMS[1]}.jpg", seed=99)
+    assert open_dataset(tmp_path).fingerprint not in (first, second)
+
+
+def test_fingerprint_independent_of_folder_layout(tmp_path):
+    write_dataset(tmp_path / "flat")
+    write_dataset(tmp_path / "nested", image_dir="Train400Img", depth_dir="Train400Depth")
+    assert (
+        open_dataset(tmp_path / "flat").fingerprint == open_dataset(tmp_path / "nested").fingerprint
+    )
