@@ -1,0 +1,243 @@
+# Every number printed in Tables 1 and 2 of the two replicated papers, one entry per table cell,
+# plus the places where a paper disagrees with itself. Read by replication/report/published.py.
+#
+# Entry fields
+#   id           unique key, referenced by contradictions
+#   paper        "000" or "001" (see papers:)
+#   table        1 or 2, as numbered in the paper
+#   row, column  the cell's row and column, in short labels of our own
+#   quantity     rms | average_rms | n_features | time_s
+#   value        the number as printed (a float or int)
+#   printed      the same number as a string, so trailing zeros (precision) survive YAML
+#   unit         "unspecified (read as rms_ln)" | seconds | count
+#   cue          our variant name (replication/features/cues.py)
+#   environment  our environment name (forest | campus | forest_campus | indoor), RMS rows only
+#   source       where in the paper the number is printed
+#   note         anything a reader of the report should know about this cell
+#   text_base    feature counts only: the base-energy count the paper's own text gives for this
+#                cue; the text states features = 19 x base
+
+papers:
+  "000":
+    short_title: "Improved filter approach (Canny vs Nevatia-Babu)"
+    title: "Improved Filter Approach for Estimating Depth from Monocular Images"
+    authors: "not given in the extracted text"
+    file: "000_b5c8af98481e9665.txt"
+    cues: [saxena_nb, canny]
+    environments: [forest, campus, forest_campus, indoor]
+  "001":
+    short_title: "Optimizing monocular cues (haze vs texture)"
+    title: "Optimizing Monocular Cues for Depth Estimation from Outdoor Images"
+    authors: "A. Venkatraman, S. Mahadik; IJERA 3(6), 2013, pp. 2036-2041"
+    file: "001_27a4c827c574c911.txt"
+    cues: [haze, texture_energy, texture_gradient]
+    environments: [forest, campus, forest_campus]
+
+# The variants the harness runs. base = base energies per patch (features = 19 x base).
+variants:
+  saxena_nb: {label: "Nevatia-Babu (Saxena [1])", base: 34, papers: ["000"]}
+  canny: {label: "Canny", base: 24, papers: ["000"]}
+  haze: {label: "Haze", base: 4, papers: ["001"]}
+  texture_energy: {label: "Texture energy", base: 18, papers: ["001"]}
+  texture_gradient: {label: "Texture gradient", base: 12, papers: ["001"]}
+  baseline: {label: "Baseline (row bias only)", base: 0, papers: []}
+
+environments:
+  forest: "Forest"
+  campus: "Campus"
+  forest_campus: "Forest & Campus"
+  indoor: "Indoor"
+  all: "All test images"
+
+entries:
+  # ---------------------------------------------------------------- paper 000, Table 1
+  - {id: 000-T1-forest-saxena_nb, paper: "000", table: 1, row: Forest, column: Nevatia-Babu,
+     quantity: rms, value: 1.1035, printed: "1.1035", unit: "unspecified (read as rms_ln)",
+     cue: saxena_nb, environment: forest, source: "paper 000, Table 1",
+     note: "baseline [1] = Saxena et al. with six Nevatia-Babu filters"}
+  - {id: 000-T1-forest-canny, paper: "000", table: 1, row: Forest, column: Canny,
+     quantity: rms, value: 1.0365, printed: "1.0365", unit: "unspecified (read as rms_ln)",
+     cue: canny, environment: forest, source: "paper 000, Table 1", note: ""}
+  - {id: 000-T1-campus-saxena_nb, paper: "000", table: 1, row: Campus, column: Nevatia-Babu,
+     quantity: rms, value: 0.6367, printed: "0.6367", unit: "unspecified (read as rms_ln)",
+     cue: saxena_nb, environment: campus, source: "paper 000, Table 1", note: ""}
+  - {id: 000-T1-campus-canny, paper: "000", table: 1, row: Campus, column: Canny,
+     quantity: rms, value: 0.5968, printed: "0.5968", unit: "unspecified (read as rms_ln)",
+     cue: canny, environment: campus, source: "paper 000, Table 1", note: ""}
+  - {id: 000-T1-forest_campus-saxena_nb, paper: "000", table: 1, row: "Forest & Campus",
+     column: Nevatia-Babu, quantity: rms, value: 0.6254, printed: "0.6254",
+     unit: "unspecified (read as rms_ln)", cue: saxena_nb, environment: forest_campus,
+     source: "paper 000, Table 1",
+     note: "below both the Forest and the Campus value; see contradictions"}
+  - {id: 000-T1-forest_campus-canny, paper: "000", table: 1, row: "Forest & Campus",
+     column: Canny, quantity: rms, value: 0.4386, printed: "0.4386",
+     unit: "unspecified (read as rms_ln)", cue: canny, environment: forest_campus,
+     source: "paper 000, Table 1",
+     note: "below both the Forest and the Campus value; see contradictions"}
+  - {id: 000-T1-indoor-saxena_nb, paper: "000", table: 1, row: Indoor, column: Nevatia-Babu,
+     quantity: rms, value: 1.234, printed: "1.234", unit: "unspecified (read as rms_ln)",
+     cue: saxena_nb, environment: indoor, source: "paper 000, Table 1",
+     note: "printed with 3 decimals where the other rows have 4; see contradictions (Indoor)"}
+  - {id: 000-T1-indoor-canny, paper: "000", table: 1, row: Indoor, column: Canny,
+     quantity: rms, value: 1.220, printed: "1.220", unit: "unspecified (read as rms_ln)",
+     cue: canny, environment: indoor, source: "paper 000, Table 1",
+     note: "printed with 3 decimals where the other rows have 4; see contradictions (Indoor)"}
+  # ---------------------------------------------------------------- paper 000, Table 2
+  - {id: 000-T2-average_rms-saxena_nb, paper: "000", table: 2, row: "Average RMS error",
+     column: Nevatia-Babu, quantity: average_rms, value: 0.899, printed: "0.899",
+     unit: "unspecified (read as rms_ln)", cue: saxena_nb, source: "paper 000, Table 2",
+     note: "mean of the four Table 1 values is 0.8999"}
+  - {id: 000-T2-average_rms-canny, paper: "000", table: 2, row: "Average RMS error",
+     column: Canny, quantity: average_rms, value: 0.8229, printed: "0.8229",
+     unit: "unspecified (read as rms_ln)", cue: canny, source: "paper 000, Table 2",
+     note: "mean of the four Table 1 values is 0.822975"}
+  - {id: 000-T2-n_features-saxena_nb, paper: "000", table: 2, row: "Set of features",
+     column: Nevatia-Babu, quantity: n_features, value: 646, printed: "646", unit: count,
+     cue: saxena_nb, text_base: 34, source: "paper 000, Table 2 (text of section 2.2: 34 x 19)",
+     note: ""}
+  - {id: 000-T2-n_features-canny, paper: "000", table: 2, row: "Set of features",
+     column: Canny, quantity: n_features, value: 456, printed: "456", unit: count, cue: canny,
+     text_base: 24, source: "paper 000, Table 2 (text of section 2.2: 24 x 19)", note: ""}
+  - {id: 000-T2-time_s-saxena_nb, paper: "000", table: 2, row: "Computation time",
+     column: Nevatia-Babu, quantity: time_s, value: 44, printed: "44", unit: seconds,
+     cue: saxena_nb, source: "paper 000, Table 2 and section 3.2",
+     note: "'total computation time'; the paper names neither the machine nor what is timed"}
+  - {id: 000-T2-time_s-canny, paper: "000", table: 2, row: "Computation time",
+     column: Canny, quantity: time_s, value: 24, printed: "24", unit: seconds, cue: canny,
+     source: "paper 000, Table 2 and section 3.2",
+     note: "'total computation time'; the paper names neither the machine nor what is timed"}
+  # ---------------------------------------------------------------- paper 001, Table 1
+  - {id: 001-T1-forest-haze, paper: "001", table: 1, row: Haze, column: Forest,
+     quantity: rms, value: 0.774, printed: "0.774", unit: "unspecified (read as rms_ln)",
+     cue: haze, environment: forest, source: "paper 001, Table 1", note: ""}
+  - {id: 001-T1-campus-haze, paper: "001", table: 1, row: Haze, column: Campus,
+     quantity: rms, value: 0.824, printed: "0.824", unit: "unspecified (read as rms_ln)",
+     cue: haze, environment: campus, source: "paper 001, Table 1", note: ""}
+  - {id: 001-T1-forest_campus-haze, paper: "001", table: 1, row: Haze,
+     column: "Forest & campus (combined)", quantity: rms, value: 0.853, printed: "0.853",
+     unit: "unspecified (read as rms_ln)", cue: haze, environment: forest_campus,
+     source: "paper 001, Table 1",
+     note: "above both the Forest and the Campus value; see contradictions"}
+  - {id: 001-T1-forest-texture_energy, paper: "001", table: 1, row: "Texture energy",
+     column: Forest, quantity: rms, value: 0.886, printed: "0.886",
+     unit: "unspecified (read as rms_ln)", cue: texture_energy, environment: forest,
+     source: "paper 001, Table 1", note: ""}
+  - {id: 001-T1-campus-texture_energy, paper: "001", table: 1, row: "Texture energy",
+     column: Campus, quantity: rms, value: 0.840, printed: "0.840",
+     unit: "unspecified (read as rms_ln)", cue: texture_energy, environment: campus,
+     source: "paper 001, Table 1", note: ""}
+  - {id: 001-T1-forest_campus-texture_energy, paper: "001", table: 1, row: "Texture energy",
+     column: "Forest & campus (combined)", quantity: rms, value: 0.876, printed: "0.876",
+     unit: "unspecified (read as rms_ln)", cue: texture_energy, environment: forest_campus,
+     source: "paper 001, Table 1", note: ""}
+  - {id: 001-T1-forest-texture_gradient, paper: "001", table: 1, row: "Texture gradient",
+     column: Forest, quantity: rms, value: 0.894, printed: "0.894",
+     unit: "unspecified (read as rms_ln)", cue: texture_gradient, environment: forest,
+     source: "paper 001, Table 1", note: ""}
+  - {id: 001-T1-campus-texture_gradient, paper: "001", table: 1, row: "Texture gradient",
+     column: Campus, quantity: rms, value: 0.889, printed: "0.889",
+     unit: "unspecified (read as rms_ln)", cue: texture_gradient, environment: campus,
+     source: "paper 001, Table 1", note: ""}
+  - {id: 001-T1-forest_campus-texture_gradient, paper: "001", table: 1,
+     row: "Texture gradient", column: "Forest & campus (combined)", quantity: rms,
+     value: 0.894, printed: "0.894", unit: "unspecified (read as rms_ln)",
+     cue: texture_gradient, environment: forest_campus, source: "paper 001, Table 1", note: ""}
+  # ---------------------------------------------------------------- paper 001, Table 2 (as printed)
+  - {id: 001-T2-average_rms-haze, paper: "001", table: 2, row: Haze, column: "Average RMS error",
+     quantity: average_rms, value: 0.817, printed: "0.817",
+     unit: "unspecified (read as rms_ln)", cue: haze, source: "paper 001, Table 2",
+     note: "mean of the three Table 1 values is 0.817"}
+  - {id: 001-T2-average_rms-texture_energy, paper: "001", table: 2, row: "Texture energy",
+     column: "Average RMS error", quantity: average_rms, value: 0.867, printed: "0.867",
+     unit: "unspecified (read as rms_ln)", cue: texture_energy, source: "paper 001, Table 2",
+     note: "mean of the three Table 1 values is 0.8673"}
+  - {id: 001-T2-average_rms-texture_gradient, paper: "001", table: 2, row: "Texture gradient",
+     column: "Average RMS error", quantity: average_rms, value: 0.892, printed: "0.892",
+     unit: "unspecified (read as rms_ln)", cue: texture_gradient, source: "paper 001, Table 2",
+     note: "mean of the three Table 1 values is 0.8923"}
+  - {id: 001-T2-time_s-haze, paper: "001", table: 2, row: Haze, column: "Computation time",
+     quantity: time_s, value: 9.89, printed: "9.89", unit: seconds, cue: haze,
+     source: "paper 001, Table 2",
+     note: "the text of section 3.2 gives 9.8 s; see contradictions"}
+  - {id: 001-T2-time_s-texture_energy, paper: "001", table: 2, row: "Texture energy",
+     column: "Computation time", quantity: time_s, value: 29.4, printed: "29.4", unit: seconds,
+     cue: texture_energy, source: "paper 001, Table 2",
+     note: "as printed; the text gives 29.4 s to texture gradient; see contradictions"}
+  - {id: 001-T2-time_s-texture_gradient, paper: "001", table: 2, row: "Texture gradient",
+     column: "Computation time", quantity: time_s, value: 44.1, printed: "44.1", unit: seconds,
+     cue: texture_gradient, source: "paper 001, Table 2",
+     note: "as printed; the text gives 44.1 s to texture energy; see contradictions"}
+  - {id: 001-T2-n_features-haze, paper: "001", table: 2, row: Haze, column: "Set of features",
+     quantity: n_features, value: 76, printed: "76", unit: count, cue: haze, text_base: 4,
+     source: "paper 001, Table 2 (section 2.2: 19 x 4)", note: ""}
+  - {id: 001-T2-n_features-texture_energy, paper: "001", table: 2, row: "Texture energy",
+     column: "Set of features", quantity: n_features, value: 228, printed: "228", unit: count,
+     cue: texture_energy, text_base: 18,
+     source: "paper 001, Table 2 (section 2.2: 19 x 18 = 342)",
+     note: "as printed; section 2.2 derives 342 for texture energy; see contradictions"}
+  - {id: 001-T2-n_features-texture_gradient, paper: "001", table: 2, row: "Texture gradient",
+     column: "Set of features", quantity: n_features, value: 342, printed: "342", unit: count,
+     cue: texture_gradient, text_base: 12,
+     source: "paper 001, Table 2 (section 2.2: 19 x 12 = 228)",
+     note: "as printed; section 2.2 derives 228 for texture gradient; see contradictions"}
+
+# Places where a paper contradicts itself (or the data set). The printed values above are kept
+# as printed; the report shows these beside them. kind is used by the tests.
+contradictions:
+  - id: 001-table2-swapped-cells
+    paper: "001"
+    kind: swapped_cells
+    entries: [001-T2-n_features-texture_energy, 001-T2-n_features-texture_gradient,
+              001-T2-time_s-texture_energy, 001-T2-time_s-texture_gradient]
+    text: >-
+      Table 2 prints texture energy with 228 features / 29.4 s and texture gradient with
+      342 / 44.1 s. Section 2.2 derives 19 x 18 = 342 features for texture energy (9 Laws masks)
+      and 19 x 12 = 228 for texture gradient (6 Nevatia-Babu masks); section 3.2 names 228 and
+      342 for texture gradient and texture energy respectively and gives the times as 29.4 s
+      (texture gradient) and 44.1 s (texture energy). The feature and time cells of these two
+      rows appear swapped; the average RMS cells agree with Table 1 and are not swapped.
+    text_reading:
+      texture_energy: {n_features: 342, time_s: 44.1}
+      texture_gradient: {n_features: 228, time_s: 29.4}
+  - id: 001-haze-time
+    paper: "001"
+    kind: text_vs_table
+    entries: [001-T2-time_s-haze]
+    text: "Section 3.2 gives the haze computation time as 9.8 s, Table 2 as 9.89 s."
+    text_value: 9.8
+  - id: 000-indoor
+    paper: "000"
+    kind: data_description
+    entries: [000-T1-indoor-saxena_nb, 000-T1-indoor-canny]
+    text: >-
+      Table 1 has an Indoor row, but section 3.2 says the test images show forests and campus
+      areas only (section 3.1 does mention indoor images). Make3D's Train400 set, the 400 images
+      both papers use, is almost entirely outdoor, and the companion paper 001 describes the same
+      400 images as forests, campus and roadside. The Indoor rows are also printed with 3
+      decimals where the others have 4.
+  - id: 000-forest-campus-below-parts
+    paper: "000"
+    kind: combined_outside_parts
+    entries: [000-T1-forest_campus-saxena_nb, 000-T1-forest_campus-canny]
+    text: >-
+      The "Forest & Campus" error (Canny 0.4386, Nevatia-Babu 0.6254) is lower than the Forest
+      and the Campus error alone. An RMS pooled over the union of two test subsets must lie
+      between the RMS of the two subsets, so this row cannot be the union of the Forest and
+      Campus rows; the paper does not say what else it is.
+  - id: 001-haze-combined-above-parts
+    paper: "001"
+    kind: combined_outside_parts
+    entries: [001-T1-forest_campus-haze]
+    text: >-
+      Haze's "Forest & campus (combined)" error 0.853 is higher than both its Forest (0.774)
+      and Campus (0.824) error; as for paper 000, a pooled RMS over the union of the two
+      subsets would lie between them. Texture energy and texture gradient are consistent with
+      a union.
+  - id: 000-average-truncated
+    paper: "000"
+    kind: average_precision
+    entries: [000-T2-average_rms-saxena_nb, 000-T2-average_rms-canny]
+    text: >-
+      Table 2's average RMS errors are the means of the Table 1 rows (0.8999 and 0.822975)
+      cut off, not rounded: rounded to the printed precision they would be 0.900 and 0.8230.
+      Paper 001's three averages agree with its Table 1 after rounding.

@@ -1,0 +1,196 @@
+"""Small statistics for the report: mean +/- sd, paired bootstrap CI, sign test, verdicts."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import binomtest
+
+SUPPORTED = "supported"
+NOT_SUPPORTED = "not supported"
+INCONCLUSIVE = "inconclusive"
+
+
+@dataclass(frozen=True)
+class MeanSD:
+    """Mean, sample standard deviation (ddof=1; NaN for one value) and count of finite values."""
+
+    mean: float
+    sd: float
+    n: int
+
+    def format(self, digits: int = 3) -> str:
+        """Return ``"m ± sd (n=k)"``, ``"m (n=1)"`` or ``"missing"``."""
+        if self.n == 0:
+            return "missing"
+        if self.n == 1 or not np.isfinite(self.sd):
+            return f"{self.mean:.{digits}f} (n=1)"
+        return f"{self.mean:.{digits}f} ± {self.sd:.{digits}f} (n={self.n})"
+
+
+def mean_sd(values: Iterable[float]) -> MeanSD:
+    """Return mean and sample sd of the finite entries of ``values`` (shape (n,))."""
+    x = np.asarray(list(values), dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return MeanSD(float("nan"), float("nan"), 0)
+    sd = float(np.std(x, ddof=1)) if x.size > 1 else float("nan")
+    return MeanSD(float(np.mean(x)), sd, int(x.size))
+
+
+def bootstrap_mean_ci(
+    diff: np.ndarray, n_resamples: int = 2000, confidence: float = 0.95, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap CI of the mean of paired differences.
+
+    Parameters
+    ----------
+    diff : np.ndarray
+        Shape (n,): one difference per pair (NaNs are dropped).
+    n_resamples : int
+        Bootstrap resamples, drawn all at once (an (n_resamples, n) index array).
+    confidence : float
+        Two-sided coverage, e.g. 0.95.
+    seed : int
+        Seed of ``numpy.random.default_rng``: the same input gives the same interval.
+
+    Returns
+    -------
+    (low, high) : tuple of float
+        NaN, NaN for an empty input.
+    """
+    d = np.asarray(diff, dtype=float)
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, d.size, size=(n_resamples, d.size))
+    means = d[idx].mean(axis=1)
+    alpha = (1.0 - confidence) / 2.0
+    lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
+    return float(lo), float(hi)
+
+
+def sign_test(diff: np.ndarray) -> tuple[int, int, float]:
+    """Two-sided sign test of paired differences (zeros dropped).
+
+    Parameters
+    ----------
+    diff : np.ndarray
+        Shape (n,).
+
+    Returns
+    -------
+    (n_negative, n_positive, p_value) : tuple
+        ``p_value`` is ``scipy.stats.binomtest(n_negative, n_negative + n_positive, 0.5)``,
+        NaN when every difference is zero or the input is empty.
+    """
+    d = np.asarray(diff, dtype=float)
+    d = d[np.isfinite(d)]
+    neg, pos = int(np.sum(d < 0)), int(np.sum(d > 0))
+    if neg + pos == 0:
+        return neg, pos, float("nan")
+    return neg, pos, float(binomtest(neg, neg + pos, 0.5).pvalue)
+
+
+@dataclass(frozen=True)
+class PairedResult:
+    """Paired comparison of per-image errors, difference = a - b (negative: a is lower).
+
+    Attributes
+    ----------
+    n : int
+        Number of pairs.
+    mean_diff : float
+    ci_low, ci_high : float
+        Bootstrap CI of the mean difference.
+    n_a_lower, n_b_lower : int
+        Pairs where a (b) has the lower error.
+    p_sign : float
+        Two-sided sign-test p-value.
+    """
+
+    n: int
+    mean_diff: float
+    ci_low: float
+    ci_high: float
+    n_a_lower: int
+    n_b_lower: int
+    p_sign: float
+
+    @property
+    def direction(self) -> str:
+        """``"a<b"`` if the CI lies below 0, ``"a>b"`` if above, else ``"unclear"``."""
+        if self.n and self.ci_high < 0:
+            return "a<b"
+        if self.n and self.ci_low > 0:
+            return "a>b"
+        return "unclear"
+
+
+def paired_compare(
+    a: np.ndarray, b: np.ndarray, n_resamples: int = 2000, confidence: float = 0.95, seed: int = 0
+) -> PairedResult:
+    """Compare paired errors ``a`` and ``b`` (both shape (n,), same pairing order)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        raise ValueError(f"paired arrays differ in shape: {a.shape} vs {b.shape}")
+    d = a - b
+    d = d[np.isfinite(d)]
+    lo, hi = bootstrap_mean_ci(d, n_resamples, confidence, seed)
+    neg, pos, p = sign_test(d)
+    mean = float(d.mean()) if d.size else float("nan")
+    return PairedResult(int(d.size), mean, lo, hi, neg, pos, p)
+
+
+def combine_verdicts(results: Sequence[PairedResult | None]) -> str:
+    """Verdict of a claim "a is lower than b" over several comparisons (e.g. environments).
+
+    Supported if every comparison exists and its CI lies below 0; not supported if any CI lies
+    above 0 (the data contradict the claim somewhere); inconclusive otherwise (a CI spans 0 or a
+    comparison is missing).
+    """
+    if any(r is not None and r.direction == "a>b" for r in results):
+        return NOT_SUPPORTED
+    if results and all(r is not None and r.direction == "a<b" for r in results):
+        return SUPPORTED
+    return INCONCLUSIVE
+
+
+def compare_timings(a: dict[str, float] | None, b: dict[str, float] | None) -> str:
+    """Verdict of "a is faster than b" from two pytest-benchmark ``stats`` dicts (seconds).
+
+    Supported if a's third quartile is below b's first quartile (the interquartile ranges do not
+    overlap), not supported if b's third quartile is below a's first, else inconclusive. Without
+    ``q1``/``q3`` the medians are compared directly. Missing input: inconclusive.
+    """
+    if not a or not b or "median" not in a or "median" not in b:
+        return INCONCLUSIVE
+    a_lo, a_hi = a.get("q1", a["median"]), a.get("q3", a["median"])
+    b_lo, b_hi = b.get("q1", b["median"]), b.get("q3", b["median"])
+    if a_hi < b_lo:
+        return SUPPORTED
+    if b_hi < a_lo:
+        return NOT_SUPPORTED
+    return INCONCLUSIVE
+
+
+def relative_difference(replicated: float, published: float) -> float:
+    """Return (replicated - published) / published (NaN if either is missing or published is 0)."""
+    if replicated is None or published is None or not np.isfinite(replicated) or published == 0:
+        return float("nan")
+    return (replicated - published) / published
+
+
+def outside_tolerance(replicated: float, published: float, tolerance: float) -> bool | None:
+    """True if ``replicated`` is more than ``tolerance`` (relative) away from ``published``.
+
+    None when the replicated value is missing.
+    """
+    r = relative_difference(replicated, published)
+    if not np.isfinite(r):
+        return None
+    return bool(abs(r) > tolerance + 1e-12)

@@ -1,0 +1,130 @@
+"""Internal consistency of the transcription of the papers' tables (published.yaml)."""
+
+from __future__ import annotations
+
+from decimal import ROUND_DOWN, ROUND_HALF_UP, Decimal
+from pathlib import Path
+
+import pytest
+
+from replication.errors import ConfigError
+from replication.report.published import Published, decimals, load_published
+
+
+@pytest.fixture(scope="module")
+def pub() -> Published:
+    return load_published()
+
+
+def _kind(pub: Published, kind: str) -> set[str]:
+    return {e for c in pub.contradictions if c.kind == kind for e in c.entries}
+
+
+def test_every_entry_has_source_unit_and_cue(pub: Published) -> None:
+    df = pub.entries
+    assert len(df) == 32  # 8 + 6 (paper 000) + 9 + 9 (paper 001)
+    assert df["source"].str.len().gt(0).all()
+    assert df["source"].str.contains(r"paper 00[01], Table [12]").all()
+    assert set(df["cue"]) <= set(pub.variants)
+    for q, unit in {
+        "rms": "unspecified (read as rms_ln)",
+        "n_features": "count",
+        "time_s": "seconds",
+    }.items():
+        assert (df.loc[df["quantity"] == q, "unit"] == unit).all()
+    rms = df[df["quantity"] == "rms"]
+    assert rms["environment"].notna().all()
+    for _, e in df.iterrows():
+        assert set(pub.papers[e["paper"]]["cues"]) >= {e["cue"]}
+
+
+def test_printed_matches_value(pub: Published) -> None:
+    for _, e in pub.entries.iterrows():
+        assert float(e["printed"]) == pytest.approx(float(e["value"]), abs=0)
+    assert decimals("0.840") == 3 and decimals("44") == 0 and decimals("1.1035") == 4
+
+
+def test_table1_complete(pub: Published) -> None:
+    df = pub.entries[pub.entries["table"] == 1]
+    for paper, info in pub.papers.items():
+        cells = df[df["paper"] == paper]
+        assert len(cells) == len(info["cues"]) * len(info["environments"])
+        assert set(cells["environment"]) == set(info["environments"])
+
+
+def test_average_rms_is_mean_of_table1_row(pub: Published) -> None:
+    """Check each Table 2 average against the mean of its Table 1 row at printed precision.
+
+    The averages that hold only when the mean is cut off (not rounded) must be exactly the
+    entries recorded under the contradiction kind ``average_precision``.
+    """
+    df = pub.entries
+    not_rounded = set()
+    for _, avg in df[df["quantity"] == "average_rms"].iterrows():
+        row = df[(df["paper"] == avg["paper"]) & (df["table"] == 1) & (df["cue"] == avg["cue"])]
+        mean = sum(Decimal(p) for p in row["printed"]) / len(row)
+        q = Decimal(1).scaleb(-int(avg["decimals"]))
+        printed = Decimal(avg["printed"])
+        rounded = mean.quantize(q, rounding=ROUND_HALF_UP)
+        truncated = mean.quantize(q, rounding=ROUND_DOWN)
+        assert printed in (rounded, truncated), avg["id"]
+        if printed != rounded:
+            not_rounded.add(avg["id"])
+    assert not_rounded == _kind(pub, "average_precision")
+    # paper 000's two averages are truncations; paper 001's three round correctly
+    assert not_rounded == {"000-T2-average_rms-saxena_nb", "000-T2-average_rms-canny"}
+
+
+def test_feature_counts_are_19_times_text_base(pub: Published) -> None:
+    """Where the text gives the base count, features = 19 x base, except the swapped cells."""
+    feats = pub.entries[pub.entries["quantity"] == "n_features"]
+    assert feats["text_base"].notna().all()
+    off = {e["id"] for _, e in feats.iterrows() if int(e["value"]) != 19 * int(e["text_base"])}
+    assert off == {"001-T2-n_features-texture_energy", "001-T2-n_features-texture_gradient"}
+    assert off <= _kind(pub, "swapped_cells")
+    # the base counts agree with our variants' base energies
+    for _, e in feats.iterrows():
+        assert pub.variants[e["cue"]]["base"] == e["text_base"]
+
+
+def test_swapped_cells_text_reading(pub: Published) -> None:
+    (c,) = [c for c in pub.contradictions if c.kind == "swapped_cells"]
+    reading = c.extra["text_reading"]
+    # the text's reading is the printed table with the two rows' cells exchanged
+    for q in ("n_features", "time_s"):
+        te = pub.value("001", 2, q, "texture_energy")
+        tg = pub.value("001", 2, q, "texture_gradient")
+        assert reading["texture_energy"][q] == tg
+        assert reading["texture_gradient"][q] == te
+    assert reading["texture_energy"]["n_features"] == 19 * pub.variants["texture_energy"]["base"]
+
+
+def test_combined_environment_outside_parts_is_recorded(pub: Published) -> None:
+    """A pooled RMS over forest+campus lies between the two; the rows that do not are recorded."""
+    df = pub.entries[pub.entries["quantity"] == "rms"]
+    outside = set()
+    for (paper, cue), g in df.groupby(["paper", "cue"]):
+        v = dict(zip(g["environment"], g["value"], strict=True))
+        lo, hi = sorted((v["forest"], v["campus"]))
+        if not lo <= v["forest_campus"] <= hi:
+            outside.add(f"{paper}-T1-forest_campus-{cue}")
+    assert outside == _kind(pub, "combined_outside_parts")
+    assert len(outside) == 3
+
+
+def test_other_contradictions_present(pub: Published) -> None:
+    ids = {c.id for c in pub.contradictions}
+    assert {"001-table2-swapped-cells", "001-haze-time", "000-indoor"} <= ids
+    haze = next(c for c in pub.contradictions if c.id == "001-haze-time")
+    assert haze.extra["text_value"] == 9.8
+    assert pub.value("001", 2, "time_s", "haze") == 9.89
+    assert pub.contradictions_for("000-T1-indoor-canny")[0].id == "000-indoor"
+
+
+def test_bad_yaml_raises(tmp_path: Path) -> None:
+    bad = tmp_path / "p.yaml"
+    bad.write_text("papers: {}\nentries:\n  - {id: x}\n")
+    with pytest.raises(ConfigError, match="lacks"):
+        load_published(bad)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_published(tmp_path / "missing.yaml")
