@@ -18,7 +18,7 @@ from replication.errors import ReplicationError
 def _data_verify(args: argparse.Namespace) -> int:
     from replication.data.validate import verify_main
 
-    return verify_main(Path(args.dir), categories=args.categories)
+    return verify_main(Path(args.dir), categories=args.categories, max_depth=args.max_depth)
 
 
 def _data_synthesize(args: argparse.Namespace) -> int:
@@ -79,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     v = dsub.add_parser("verify", help="check every image/depth pair in DIR and print a table")
     v.add_argument("dir")
     v.add_argument("--categories", default=None, help="categories.csv (default: DIR/categories.csv)")
+    v.add_argument("--max-depth", type=float, default=81.9, help="largest valid depth, metres")
     v.set_defaults(func=_data_verify)
 
     s = dsub.add_parser("synthesize", help="write a synthetic data set in the Make3D layout")
