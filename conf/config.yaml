@@ -7,7 +7,7 @@ defaults:
   - features: default
   - model: least_squares
   - split: random
-  - override hydra/launcher: joblib
+  - override hydra/launcher: local_parallel
   - _self_
 
 # shared on-disk caches (feature energies per image, Gram matrices per split)
@@ -25,9 +25,5 @@ hydra:
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${cue.name}_seed${split.seed}
-  launcher:
-    n_jobs: 2
-    # loky processes: each worker caps its BLAS threads, see replication/run.py
-    backend: loky
   job:
     chdir: false

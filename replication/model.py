@@ -29,7 +29,7 @@ from scipy.linalg import lapack
 
 from replication.errors import ModelError
 
-_CHUNK = 16384  # rows per float32 GEMM before the float64 accumulation
+_CHUNK = 4096  # rows per float32 GEMM before the float64 accumulation (bounds rounding)
 
 
 @dataclass
@@ -246,7 +246,15 @@ def _solve_one(g: np.ndarray, b: np.ndarray, n: int, ridge: float) -> tuple[np.n
     tol = 1e-6 * max(float(np.max(np.diag(g))), 1.0)
     _, _, rank, _ = lapack.dpstrf(g.copy(), tol=tol, lower=True)
     a = g + (ridge * n) * np.eye(f)
-    c, low = scipy.linalg.cho_factor(a, lower=True, check_finite=False)
+    try:
+        c, low = scipy.linalg.cho_factor(a, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        # float32 rounding left the ridged matrix slightly indefinite: minimum-norm solution over
+        # the eigen-directions that are clearly positive
+        w, v = np.linalg.eigh(a)
+        keep = w > tol
+        theta = v[:, keep] @ ((v[:, keep].T @ b) / w[keep])
+        return theta, int(rank), float(w[-1] / w[keep][0]) if keep.any() else float("inf")
     theta = scipy.linalg.cho_solve((c, low), b, check_finite=False)
     anorm = float(np.max(np.sum(np.abs(a), axis=0)))
     rcond, _ = lapack.dpocon(c, anorm, uplo="L")

@@ -66,6 +66,7 @@ def _combinations(overrides: list[str]) -> list[list[str]]:
     """Override lists to compose for a dry check: one with every sweep at its first value, and
     one per further value of each discrete sweep (glob sweeps are left to Hydra)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import Glob
 
     parsed = OverridesParser.create().parse_overrides(overrides)
     base: list[str] = []
@@ -76,7 +77,7 @@ def _combinations(overrides: list[str]) -> list[list[str]]:
             continue
         if not ov.is_sweep_override():
             base.append(text)
-        elif ov.is_discrete_sweep() and not ov.is_glob():
+        elif ov.is_discrete_sweep() and not isinstance(ov.value(), Glob):
             values = list(ov.sweep_string_iterator())
             sweeps.append((len(base), key, values))
             base.append(f"{key}={values[0]}")

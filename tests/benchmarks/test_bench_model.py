@@ -1,0 +1,127 @@
+"""Benchmarks of learning and of one whole depth map (features + per-row prediction).
+
+Run with ``make bench`` (JSON in reports/benchmarks/). Targets (issue 4): fitting every row of
+the 646-feature variant on 300 full-size images <= 30 s, peak memory of that fit <= 6 GB.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from replication.features.context import base_index, feature_names, rows_design
+from replication.features.cues import CUES, FeatureSettings
+from replication.model import RowModels, row_statistics, solve_rows
+
+GRID = (55, 305)
+FULL = (2272, 1704)
+
+# the fit, as a script: run in a subprocess so its peak memory is its own
+FIT_SCRIPT = textwrap.dedent(
+    """
+    import json, resource, sys, time
+    import numpy as np
+    from replication.features.context import rows_design
+    from replication.model import row_statistics, solve_rows
+    n_img, b = int(sys.argv[1]), int(sys.argv[2])
+    rng = np.random.default_rng(0)
+    energies = rng.random((n_img, 3, 55, 305, b), dtype=np.float32)
+    valid = rng.random((n_img, 55, 305)) > 0.1
+    y = rng.normal(2.5, 0.8, (n_img, 55, 305))
+    def design(r):
+        m = valid[:, r].reshape(-1)
+        return rows_design(energies, r)[m], y[:, r].reshape(-1)[m]
+    t = time.perf_counter()
+    model = solve_rows(row_statistics(design, 55))
+    wall = time.perf_counter() - t
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    print(json.dumps({"wall_s": wall, "peak_gb": peak, "n_features": model.n_features}))
+    """
+)
+
+
+@pytest.fixture(scope="module")
+def fit_inputs():
+    """Random base energies of 300 full-size-grid images for the 646-feature variant."""
+    rng = np.random.default_rng(0)
+    b = len(base_index(CUES["saxena_nb"].banks))
+    energies = rng.random((300, 3, *GRID, b), dtype=np.float32)
+    valid = rng.random((300, *GRID)) > 0.1
+    y = rng.normal(2.5, 0.8, (300, *GRID))
+    return energies, valid, y
+
+
+def test_fit_646_features_300_images(benchmark, fit_inputs):
+    energies, valid, y = fit_inputs
+
+    def design(r):
+        m = valid[:, r].reshape(-1)
+        return rows_design(energies, r)[m], y[:, r].reshape(-1)[m]
+
+    def fit():
+        return solve_rows(row_statistics(design, GRID[0]))
+
+    benchmark.extra_info.update({"measure": "fit", "cue": "saxena_nb", "n_images": 300})
+    model = benchmark.pedantic(fit, rounds=2, iterations=1)
+    assert model.n_features == 646
+
+
+def test_fit_peak_memory():
+    """Peak resident memory of the 646-feature fit on 300 images, in its own process."""
+    b = len(base_index(CUES["saxena_nb"].banks))
+    out = subprocess.run(
+        [sys.executable, "-c", FIT_SCRIPT, "300", str(b)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    print(f"fit: {res['wall_s']:.1f} s, peak {res['peak_gb']:.2f} GB")
+    assert res["n_features"] == 646
+    assert res["peak_gb"] <= 6.0
+
+
+def _random_model(banks, settings) -> RowModels:
+    names = feature_names(banks, settings)
+    f = len(names)
+    rng = np.random.default_rng(1)
+    return RowModels(
+        mean=rng.random((GRID[0], f)),
+        scale=rng.random((GRID[0], f)) + 0.5,
+        theta=rng.normal(0, 0.01, (GRID[0], f)),
+        bias=np.full(GRID[0], 2.5),
+        rank=np.full(GRID[0], f),
+        cond=np.ones(GRID[0]),
+        n_train=np.full(GRID[0], 1000),
+        meta={
+            "cue": "x",
+            "banks": list(banks),
+            "feature_names": names,
+            "target": "log",
+            "grid_shape": list(GRID),
+            "image_shape": list(FULL),
+            "depth_range": [0.9, 81.9],
+        },
+    )
+
+
+@pytest.mark.parametrize("cue", sorted(CUES))
+def test_depth_map(benchmark, cue, full_size_image):
+    """One depth map: the variant's features at 3 scales + 55 per-row predictions, 1 thread."""
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    from replication.predict import predict_depth
+
+    settings = FeatureSettings()
+    model = _random_model(CUES[cue].banks, settings)
+    cv2.setNumThreads(1)
+    benchmark.extra_info.update({"measure": "depth_map", "cue": cue})
+    with threadpool_limits(limits=1):
+        depth = benchmark(predict_depth, full_size_image, model)
+    assert depth.shape == GRID and np.all(np.isfinite(depth))

@@ -1,0 +1,101 @@
+"""Every config group option and experiment composes; bad overrides are caught early."""
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from replication.errors import ConfigError
+from replication.run import CONF_DIR, check_overrides
+
+CUES = sorted(p.stem for p in (Path(CONF_DIR) / "cue").glob("*.yaml"))
+EXPERIMENTS = sorted(p.stem for p in (Path(CONF_DIR) / "experiment").glob("*.yaml"))
+EXPECTED_FEATURES = {
+    "saxena_nb": 646,
+    "canny": 456,
+    "haze": 76,
+    "texture_energy": 342,
+    "texture_gradient": 228,
+    "baseline": 0,
+}
+
+
+def _compose(overrides):
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=overrides, return_hydra_config=True)
+
+
+def test_every_variant_has_a_config():
+    assert set(CUES) == set(EXPECTED_FEATURES)
+    assert {"paper_canny", "paper_cues", "all_variants"} <= set(EXPERIMENTS)
+
+
+@pytest.mark.parametrize("cue", CUES)
+def test_cue_configs_compose_and_match_the_feature_layout(cue):
+    from replication.features.context import feature_names
+    from replication.features.cues import FeatureSettings, get_cue
+
+    cfg = _compose([f"cue={cue}"])
+    assert cfg.cue.name == cue
+    assert list(cfg.cue.banks) == list(get_cue(cue).banks)
+    n = len(feature_names(get_cue(cue).banks, FeatureSettings.from_mapping(cfg.features)))
+    assert n == cfg.cue.n_features == EXPECTED_FEATURES[cue]
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_experiment_overlays_compose(experiment):
+    cfg = _compose([f"+experiment={experiment}"])
+    params = OmegaConf.to_container(cfg.hydra.sweeper.params)
+    assert "cue" in params and "split.seed" in params
+    cues = params["cue"]
+    if cues != "glob(*)":
+        assert set(cues.split(",")) <= set(CUES)
+
+
+def test_paper_overlays_name_the_papers_variants():
+    c0 = _compose(["+experiment=paper_canny"]).hydra.sweeper.params.cue
+    c1 = _compose(["+experiment=paper_cues"]).hydra.sweeper.params.cue
+    assert set(c0.split(",")) == {"saxena_nb", "canny"}
+    assert set(c1.split(",")) == {"haze", "texture_energy", "texture_gradient"}
+
+
+def test_defaults_are_the_paper_settings():
+    cfg = _compose([])
+    assert cfg.split.n_train == 300 and cfg.split.n_test == 100
+    assert cfg.model.target == "log"
+    assert list(cfg.features.scales) == [1, 3, 9]
+    assert cfg.hydra.launcher.n_jobs == 2
+
+
+def test_launchers_compose():
+    for launcher in ("local_parallel", "joblib", "submitit_local", "submitit_slurm_cluster"):
+        cfg = _compose([f"hydra/launcher={launcher}"])
+        assert "_target_" in cfg.hydra.launcher
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        (["cue=nope"], "cue"),
+        (["split.sed=1"], "split.sed"),
+        (["split.n_train=-3"], "split.n_train"),
+        (["split.seed=abc"], "split.seed"),
+        (["dataset=make3d"], "dataset.root"),
+        (["dataset=make3d", "dataset.root=/no/such/dir"], "no such folder"),
+        (["dataset.on_bad=ignore"], "on_bad"),
+        (["model.target=sqrt"], "model.target"),
+        (["-m", "cue=haze,nope"], "nope"),
+        (["features.canny_lo=3"], "canny_lo"),
+        (["cue=="], "override"),
+    ],
+)
+def test_bad_overrides_raise_config_error(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        check_overrides(overrides)
+
+
+def test_good_overrides_pass(tmp_path):
+    check_overrides(["cue=haze", "split.seed=3", f"hydra.run.dir={tmp_path}"])
+    check_overrides(["-m", "cue=glob(*)", "split.seed=0,1,2"])
+    check_overrides(["dataset=make3d", f"dataset.root={tmp_path}", "dataset.on_bad=skip"])
