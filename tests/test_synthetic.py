@@ -1,0 +1,214 @@
+"""Tests of the synthetic Make3D-layout generator (tiny images; no dependency on the reader)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import scipy.io
+from scipy.stats import spearmanr
+
+from replication.cli import main
+from replication.data import scenes
+from replication.data.synthetic import (
+    CATEGORIES,
+    MAX_DEPTH,
+    NO_RETURN_DEPTH,
+    render_scene,
+    scene_for,
+    stem_of,
+    synthesize,
+)
+from replication.errors import ConfigError
+
+SIZE = (96, 72)
+GRID = (11, 9)
+N = 8
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("syn") / "set"
+    return synthesize(out, n=N, seed=3, image_size=SIZE, grid_shape=GRID, workers=1, progress=False)
+
+
+def _stems(root: Path) -> list[str]:
+    return sorted(p.name[len("img-") : -len(".jpg")] for p in root.glob("img-*.jpg"))
+
+
+def test_layout_and_names(tiny: Path) -> None:
+    stems = _stems(tiny)
+    assert stems == sorted(stem_of(i, N) for i in range(N))
+    assert stems[0] == "syn0000-forest" and stems[3] == "syn0003-indoor"
+    for stem in stems:
+        assert (tiny / f"depth_sph_corr-{stem}.mat").is_file()
+    names = {p.name for p in tiny.iterdir()}
+    assert names == {f"img-{s}.jpg" for s in stems} | {f"depth_sph_corr-{s}.mat" for s in stems} | {
+        "categories.csv",
+        "synthetic.json",
+    }
+    meta = json.loads((tiny / "synthetic.json").read_text())
+    assert meta["n"] == N and meta["seed"] == 3
+    assert meta["image_size"] == list(SIZE) and meta["grid_shape"] == list(GRID)
+    assert meta["no_return_depth_m"] == NO_RETURN_DEPTH == MAX_DEPTH
+
+
+def test_categories_balanced(tiny: Path) -> None:
+    with open(tiny / "categories.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["stem"] for r in rows] == _stems(tiny)
+    counts = {c: sum(r["category"] == c for r in rows) for c in CATEGORIES}
+    assert counts == {c: N // 4 for c in CATEGORIES}
+    assert all(r["stem"].endswith(r["category"]) for r in rows)
+
+
+def test_images_and_depth_files(tiny: Path) -> None:
+    for stem in _stems(tiny):
+        img = cv2.imread(str(tiny / f"img-{stem}.jpg"))
+        assert img is not None and img.shape == (*SIZE, 3) and img.dtype == np.uint8
+        mat = scipy.io.loadmat(tiny / f"depth_sph_corr-{stem}.mat")
+        pos = mat["Position3DGrid"]
+        assert pos.shape == (*GRID, 4) and pos.dtype == np.float64
+        y, x, z, d = np.moveaxis(pos, -1, 0)
+        assert np.all(np.isfinite(pos))
+        np.testing.assert_allclose(d, np.sqrt(x**2 + y**2 + z**2), rtol=1e-9)
+        assert np.all(z <= d + 1e-12) and np.all(z > 0)
+        assert np.all((d > 0) & (d <= MAX_DEPTH))  # sky saturates at the laser's range
+        assert (d < MAX_DEPTH).mean() > 0.3
+
+
+def test_deterministic_across_workers(tiny: Path, tmp_path: Path) -> None:
+    again = synthesize(
+        tmp_path / "b", n=N, seed=3, image_size=SIZE, grid_shape=GRID, workers=2, progress=False
+    )
+    for p in sorted(tiny.iterdir()):
+        assert (again / p.name).read_bytes() == p.read_bytes(), p.name
+
+
+def test_seed_changes_output(tmp_path: Path) -> None:
+    a = synthesize(
+        tmp_path / "a", n=1, seed=0, image_size=SIZE, grid_shape=GRID, workers=1, progress=False
+    )
+    b = synthesize(
+        tmp_path / "b", n=1, seed=1, image_size=SIZE, grid_shape=GRID, workers=1, progress=False
+    )
+    name = "img-syn0000-forest.jpg"
+    assert (a / name).read_bytes() != (b / name).read_bytes()
+
+
+def test_render_scene_matches_files_and_is_pure(tiny: Path) -> None:
+    rgb, pos = render_scene(1, 3, SIZE, GRID)
+    assert rgb.shape == (*SIZE, 3) and rgb.dtype == np.uint8
+    mat = scipy.io.loadmat(tiny / f"depth_sph_corr-{stem_of(1, N)}.mat")
+    np.testing.assert_array_equal(mat["Position3DGrid"], pos)
+    jpg = cv2.imread(str(tiny / f"img-{stem_of(1, N)}.jpg"))[:, :, ::-1]
+    assert np.abs(jpg.astype(float) - rgb).mean() < 6  # only JPEG loss
+    rgb2, pos2 = render_scene(1, 3, SIZE, GRID)
+    assert np.array_equal(rgb, rgb2) and np.array_equal(pos, pos2)
+
+
+def test_depth_varies_across_columns() -> None:
+    for i in range(8):
+        _, pos = render_scene(i, 0, (120, 90), (24, 30))
+        d = pos[..., 3]
+        d = np.where(d < MAX_DEPTH, d, np.nan)
+        rows = np.sum(np.isfinite(d), axis=1) >= 5
+        spread = np.nanstd(d[rows], axis=1)
+        assert np.nanmax(spread) > 1.0, f"image {i}: depth constant along rows"
+
+
+def _ycbcr(rgb: np.ndarray) -> np.ndarray:
+    """BT.601 studio-range YCbCr of float RGB in 0..255 (as MATLAB rgb2ycbcr)."""
+    m = np.array([[65.481, 128.553, 24.966], [-37.797, -74.203, 112.0], [112.0, -93.786, -18.214]])
+    return rgb / 255.0 @ m.T + np.array([16.0, 128.0, 128.0])
+
+
+def _cells(img: np.ndarray, grid: tuple[int, int]) -> np.ndarray:
+    r, c = grid
+    h, w = img.shape[:2]
+    return img.reshape(r, h // r, c, w // c, *img.shape[2:]).mean(axis=(1, 3))
+
+
+def test_haze_chroma_approaches_airlight_with_depth() -> None:
+    size, grid = (200, 150), (20, 15)
+    for i in (0, 1, 2, 4, 5, 6):  # outdoor images
+        rgb, pos = render_scene(i, 0, size, grid)
+        sc = scene_for(i, 0, size)
+        air = 255 * np.sqrt(np.array(sc.airlight) * sc.exposure)
+        d = pos[..., 3]
+        chroma = _ycbcr(_cells(rgb.astype(float), grid))[..., 1:]
+        dist = np.linalg.norm(chroma - _ycbcr(air)[1:], axis=-1)
+        valid = d < MAX_DEPTH  # not sky
+        rho = spearmanr(d[valid], dist[valid]).statistic
+        assert rho < -0.3, f"image {i}: chroma distance to airlight vs depth rho={rho:.2f}"
+
+
+def test_texture_energy_falls_with_depth() -> None:
+    # Half the Make3D size: the ground grain (1-5 cm) must be resolved near the camera.
+    size, grid = (1136, 852), (40, 30)
+    rhos = []
+    for i in (0, 1, 2, 4, 5, 6):
+        rgb, pos = render_scene(i, 0, size, grid)
+        sc = scene_for(i, 0, size)
+        rays = scenes.make_rays(sc.camera, grid, "float64")
+        sid = scenes.trace(sc, rays, with_fields=False).sid
+        y = _ycbcr(rgb.astype(float))[..., 0]
+        lap = cv2.Laplacian(y, cv2.CV_64F)
+        energy = cv2.resize(lap**2, grid[::-1], interpolation=cv2.INTER_AREA)
+        d = pos[..., 3]
+        ground = (sid >= 1) & (sid <= 3) & (d < MAX_DEPTH)  # lawn, walk, road / forest floor
+        rhos.append(spearmanr(d[ground], energy[ground]).statistic)
+    assert max(rhos) < -0.2 and np.mean(rhos) < -0.4, rhos
+
+
+def test_indoor_haze_is_weak_and_outdoor_stronger() -> None:
+    betas = {c: [] for c in CATEGORIES}
+    for i in range(16):
+        sc = scene_for(i, 0, SIZE)
+        betas[sc.category].append(sc.beta)
+    assert max(betas["indoor"]) <= 0.005 < 0.01 <= min(betas["forest"] + betas["campus"])
+
+
+def test_stale_files_removed_and_foreign_refused(tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    synthesize(out, n=8, seed=0, image_size=SIZE, grid_shape=GRID, workers=1, progress=False)
+    synthesize(out, n=4, seed=0, image_size=SIZE, grid_shape=GRID, workers=1, progress=False)
+    assert len(_stems(out)) == 4 and len(list(out.glob("depth_sph_corr-*.mat"))) == 4
+    (out / "img-op36-p-251t000.jpg").write_bytes(b"x")
+    with pytest.raises(ConfigError, match="not synthetic"):
+        synthesize(out, n=4, seed=0, image_size=SIZE, grid_shape=GRID, workers=1, progress=False)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"n": 0},
+        {"n": 2.5},
+        {"seed": -1},
+        {"quality": 0},
+        {"quality": 101},
+        {"image_size": (0, 72)},
+        {"grid_shape": (11, -1)},
+        {"grid_shape": (97, 9)},
+        {"image_size": (96,)},
+        {"workers": 0},
+    ],
+)
+def test_bad_arguments(tmp_path: Path, kwargs: dict) -> None:
+    args = {"n": 1, "image_size": SIZE, "grid_shape": GRID, "workers": 1, "progress": False}
+    args.update(kwargs)
+    with pytest.raises(ConfigError):
+        synthesize(tmp_path / "x", **args)
+
+
+def test_cli(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "c"
+    argv = ["data", "synthesize", "--out", str(out), "--n", "4", "--height", "48", "--width", "36"]
+    assert main([*argv, "--rows", "6", "--cols", "6", "--workers", "1"]) == 0
+    assert len(_stems(out)) == 4 and (out / "synthetic.json").is_file()
+    assert main([*argv, "--rows", "60", "--cols", "6"]) == 2
+    assert "larger than image_size" in capsys.readouterr().err
