@@ -47,8 +47,7 @@ DATA_ARGS := dataset=make3d dataset.root=$(DATA)
 endif
 
 synthetic: $(STAMP) ## generate the embedded synthetic Make3D set once (cached in data/)
-	@if [ -f $(SYNTH_DIR)/synthetic.json ]; then echo "synthetic set cached in $(SYNTH_DIR)"; \
-	else $(PY) -m replication data synthesize --out $(SYNTH_DIR) --n 400 --seed 0; fi
+	$(PY) -m replication data synthesize --out $(SYNTH_DIR) --n 400 --seed 0
 
 data: $(STAMP)
 	@if [ -z "$(strip $(DATA))" ]; then $(MAKE) --no-print-directory synthetic; fi

@@ -22,17 +22,20 @@ def _data_verify(args: argparse.Namespace) -> int:
 
 
 def _data_synthesize(args: argparse.Namespace) -> int:
-    from replication.data.synthetic import synthesize
+    from replication.data.synthetic import is_complete, synthesize
 
-    synthesize(
-        Path(args.out),
-        n=args.n,
-        seed=args.seed,
-        image_size=(args.height, args.width),
-        grid_shape=(args.rows, args.cols),
-        workers=args.workers,
-        quality=args.quality,
-    )
+    params = {
+        "n": args.n,
+        "seed": args.seed,
+        "image_size": (args.height, args.width),
+        "grid_shape": (args.rows, args.cols),
+        "quality": args.quality,
+    }
+    if not args.force and is_complete(Path(args.out), **params):
+        print(f"{args.out}: synthetic set with these settings already complete (--force to redo)")
+        return 0
+    synthesize(Path(args.out), workers=args.workers, **params)
+    print(f"{args.out}: {args.n} synthetic image/depth pairs written")
     return 0
 
 
@@ -92,6 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--cols", type=int, default=305, help="depth grid columns")
     s.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     s.add_argument("--quality", type=int, default=90, help="JPEG quality")
+    s.add_argument("--force", action="store_true", help="regenerate even when already complete")
     s.set_defaults(func=_data_synthesize)
 
     f = dsub.add_parser("fetch", help="download and extract the Make3D archives")

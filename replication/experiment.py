@@ -96,20 +96,20 @@ def prepare_dataset(ds: Mapping, progress: bool = True):
     from replication.data.make3d import open_dataset
 
     root = Path(ds["root"])
-    if ds.get("generate_if_missing") and not (root / "synthetic.json").is_file():
-        from replication.data.synthetic import synthesize
+    if ds.get("generate_if_missing"):
+        from replication.data.synthetic import is_complete, synthesize
 
         g = ds.get("generate") or {}
-        log.info("generating the synthetic data set in %s", root)
-        synthesize(
-            root,
-            n=int(g.get("n", 400)),
-            seed=int(g.get("seed", 0)),
-            image_size=tuple(g.get("image_size", (2272, 1704))),
-            grid_shape=tuple(g.get("grid_shape", (55, 305))),
-            quality=int(g.get("quality", 90)),
-            progress=progress,
-        )
+        params = {
+            "n": int(g.get("n", 400)),
+            "seed": int(g.get("seed", 0)),
+            "image_size": tuple(g.get("image_size", (2272, 1704))),
+            "grid_shape": tuple(g.get("grid_shape", (55, 305))),
+            "quality": int(g.get("quality", 90)),
+        }
+        if not is_complete(root, **params):
+            log.info("generating the synthetic data set in %s", root)
+            synthesize(root, progress=progress, **params)
     return open_dataset(
         root,
         on_bad=ds.get("on_bad", "raise"),

@@ -212,3 +212,12 @@ def test_cli(tmp_path: Path, capsys) -> None:
     assert len(_stems(out)) == 4 and (out / "synthetic.json").is_file()
     assert main([*argv, "--rows", "60", "--cols", "6"]) == 2
     assert "larger than image_size" in capsys.readouterr().err
+
+
+def test_is_complete_tracks_parameters_and_version(tiny: Path) -> None:
+    from replication.data.synthetic import is_complete
+
+    assert is_complete(tiny, n=N, seed=3, image_size=SIZE, grid_shape=GRID)
+    assert not is_complete(tiny, n=N, seed=4, image_size=SIZE, grid_shape=GRID)
+    assert not is_complete(tiny, n=N + 1, seed=3, image_size=SIZE, grid_shape=GRID)
+    assert not is_complete(tiny.parent / "nowhere", n=N, seed=3, image_size=SIZE, grid_shape=GRID)

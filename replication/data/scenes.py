@@ -26,7 +26,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"  # 2: sky and far ground at the laser maximum (81.9 m)
 MAKE3D_IMAGE_SIZE = (2272, 1704)  # (height, width) in pixels
 MAKE3D_GRID_SHAPE = (55, 305)  # (rows, columns)
 # Make3D camera for a 1704 x 2272 image, pixels: fx, fy, cx, cy.

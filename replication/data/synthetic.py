@@ -177,6 +177,33 @@ def _existing_stems(out: Path) -> Iterator[tuple[Path, str]]:
                 yield p, p.name[len(prefix) : -len(suffix)]
 
 
+def is_complete(
+    out: Path,
+    n: int = 400,
+    seed: int = 0,
+    image_size: tuple[int, int] = MAKE3D_IMAGE_SIZE,
+    grid_shape: tuple[int, int] = (55, 305),
+    quality: int = 90,
+) -> bool:
+    """True when ``out`` holds a finished set made by this generator version with these settings.
+
+    ``synthetic.json`` is written last, so its presence with matching parameters means every
+    image and depth file of the set is there; ``make replicate`` uses this as its cache test.
+    """
+    try:
+        meta = json.loads((Path(out) / "synthetic.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return (
+        meta.get("version") == GENERATOR_VERSION
+        and meta.get("n") == int(n)
+        and meta.get("seed") == int(seed)
+        and meta.get("image_size") == [int(v) for v in image_size]
+        and meta.get("grid_shape") == [int(v) for v in grid_shape]
+        and meta.get("jpeg_quality") == int(quality)
+    )
+
+
 def synthesize(
     out: Path,
     n: int = 400,

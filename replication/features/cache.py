@@ -1,0 +1,214 @@
+"""Atomic on-disk cache of the union base energies, one float32 ``.npy`` per image.
+
+A file is named by the sha256 of (image file bytes, grid shape, ``settings.key()``), so a changed
+image, grid or setting (or a new :data:`~replication.features.cues.FEATURE_VERSION`) never
+reuses a stale entry. Files are written to a temporary name in the same folder, fsynced and
+``os.replace``-d into place: a killed run leaves no half file. A file that fails to load or has
+the wrong shape or dtype is recomputed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from replication.errors import DataError
+from replication.features.cues import UNION, FeatureSettings, n_base
+
+__all__ = ["cache_path", "ensure_cached", "entry_key", "extract_main", "load_energies"]
+
+
+def entry_key(image_path: Path, grid_shape: tuple[int, int], settings: FeatureSettings) -> str:
+    """sha256 hex of the image file's bytes, the grid shape and ``settings.key()``."""
+    h = hashlib.sha256()
+    try:
+        with open(image_path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+    except OSError as exc:
+        raise DataError(f"{image_path}: cannot read image ({exc})") from exc
+    h.update(f"|grid={int(grid_shape[0])}x{int(grid_shape[1])}|{settings.key()}".encode())
+    return h.hexdigest()
+
+
+def cache_path(cache_dir: Path, key: str) -> Path:
+    """Where the entry ``key`` lives."""
+    return Path(cache_dir) / f"{key}.npy"
+
+
+def _expected_shape(grid_shape, settings: FeatureSettings) -> tuple[int, ...]:
+    return (len(settings.scales), int(grid_shape[0]), int(grid_shape[1]), n_base(UNION, settings))
+
+
+def _read(path: Path, shape: tuple[int, ...]) -> np.ndarray | None:
+    """The cached array, or None if missing, unreadable or of the wrong shape/dtype."""
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None
+    if arr.shape != shape or arr.dtype != np.float32:
+        return None
+    return arr
+
+
+def _write_atomic(path: Path, arr: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem[:16]}-", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.save(f, arr, allow_pickle=False)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _compute(dataset, stem: str, settings: FeatureSettings) -> np.ndarray:
+    from replication.features.energies import base_energies
+
+    return base_energies(dataset.load_image(stem), dataset.grid_shape, UNION, settings)
+
+
+def _work(dataset, stem: str, settings: FeatureSettings, path: str) -> str:
+    """Worker process: compute one image's union energies, write them, return the stem only.
+
+    One thread per worker (the workers are the parallelism).
+    """
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    cv2.setNumThreads(1)
+    with threadpool_limits(1):
+        _write_atomic(Path(path), _compute(dataset, stem, settings))
+    return stem
+
+
+def _image_paths(dataset, stems: Sequence[str]) -> list[Path]:
+    by_stem = {p.stem: p for p in dataset.pairs}
+    missing = [s for s in stems if s not in by_stem]
+    if missing:
+        raise DataError(f"stem(s) not in the data set: {', '.join(missing[:5])}")
+    return [Path(by_stem[s].image) for s in stems]
+
+
+def ensure_cached(
+    dataset,
+    stems: Sequence[str],
+    settings: FeatureSettings,
+    cache_dir: Path,
+    workers: int | None = None,
+    progress: bool = True,
+) -> tuple[list[Path], int, int]:
+    """Compute and store the missing (or corrupt) entries of ``stems``.
+
+    Returns
+    -------
+    (paths, n_computed, n_cached)
+        The cache file of each stem (in ``stems`` order), and how many were computed vs found.
+    """
+    cache_dir = Path(cache_dir)
+    stems = list(stems)
+    shape = _expected_shape(dataset.grid_shape, settings)
+    paths = [
+        cache_path(cache_dir, entry_key(p, dataset.grid_shape, settings))
+        for p in _image_paths(dataset, stems)
+    ]
+    todo = [(s, p) for s, p in zip(stems, paths, strict=True) if _read(p, shape) is None]
+    n_workers = max(1, int(workers or os.cpu_count() or 1))
+    bar = None
+    if progress and todo:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), desc="features", unit="img")
+    try:
+        if n_workers == 1 or len(todo) <= 1:
+            for s, p in todo:
+                _write_atomic(p, _compute(dataset, s, settings))
+                if bar is not None:
+                    bar.update()
+        elif todo:
+            from joblib import Parallel, delayed
+
+            jobs = Parallel(
+                n_jobs=min(n_workers, len(todo)), backend="loky", return_as="generator_unordered"
+            )
+            for _ in jobs(delayed(_work)(dataset, s, settings, str(p)) for s, p in todo):
+                if bar is not None:
+                    bar.update()
+    finally:
+        if bar is not None:
+            bar.close()
+    return paths, len(todo), len(stems) - len(todo)
+
+
+def load_energies(
+    dataset,
+    stems: Sequence[str],
+    settings: FeatureSettings,
+    cache_dir: Path,
+    workers: int | None = None,
+    progress: bool = True,
+) -> np.ndarray:
+    """Union base energies of ``stems``, from the cache (computing what is missing).
+
+    Parameters
+    ----------
+    dataset
+        A Make3D data set (``grid_shape``, ``pairs`` with ``.stem``/``.image``, ``load_image``).
+    stems : sequence of str
+    settings : FeatureSettings
+    cache_dir : Path
+    workers : int, optional
+        Processes for missing entries (default ``os.cpu_count()``; 1 = in this process).
+    progress : bool
+        Show a tqdm bar while computing.
+
+    Returns
+    -------
+    np.ndarray of float32, shape (N, S, R, C, 36)
+        In ``stems`` order.
+    """
+    paths, _, _ = ensure_cached(dataset, stems, settings, cache_dir, workers, progress)
+    shape = _expected_shape(dataset.grid_shape, settings)
+    out = np.empty((len(paths), *shape), np.float32)
+    for i, (stem, p) in enumerate(zip(stems, paths, strict=True)):
+        arr = _read(p, shape)
+        if arr is None:  # removed or damaged meanwhile: recompute here
+            arr = _compute(dataset, stem, settings)
+            _write_atomic(p, arr)
+        out[i] = arr
+    return out
+
+
+def extract_main(
+    data_root: Path,
+    cache_dir: Path,
+    workers: int | None = None,
+    on_bad: str = "raise",
+    settings: FeatureSettings | None = None,
+) -> int:
+    """``python -m replication extract``: warm the feature cache of a data set.
+
+    Returns
+    -------
+    int
+        Exit status 0. Prints how many entries were computed and how many were cached.
+    """
+    from replication.data.make3d import open_dataset
+
+    settings = settings or FeatureSettings()
+    dataset = open_dataset(Path(data_root), on_bad=on_bad)
+    stems = [p.stem for p in dataset.pairs]
+    _, computed, cached = ensure_cached(dataset, stems, settings, Path(cache_dir), workers, True)
+    print(
+        f"features: {computed} computed, {cached} already cached, in {cache_dir} "
+        f"(settings {settings.key()})"
+    )
+    return 0

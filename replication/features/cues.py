@@ -1,0 +1,269 @@
+"""Cue variants as data: which filter banks each variant uses, and the feature settings.
+
+A *bank* is a group of filters on one or two channels; the four banks in canonical (union)
+order are ``laws_y`` (9 Laws masks on Y), ``haze_cbcr`` (the averaging mask on Cb, then Cr),
+``nb_y`` (6 Nevatia-Babu masks on Y) and ``canny_y`` (one Canny edge map on Y). A variant
+(:class:`Cue`) is only a tuple of bank names; no variant has its own code path.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, fields
+
+from replication.errors import ConfigError
+from replication.features.filters import LAWS_NAMES, NB_NAMES, PADDING_MODES, CannySettings
+
+__all__ = [
+    "BANKS",
+    "CUES",
+    "FEATURE_VERSION",
+    "N_BLOCKS",
+    "UNION",
+    "Bank",
+    "Cue",
+    "FeatureSettings",
+    "check_banks",
+    "get_cue",
+    "n_base",
+    "n_blocks",
+    "n_features",
+]
+
+#: Bumped whenever the numbers the feature code produces change; part of the cache key.
+FEATURE_VERSION = "1"
+
+#: 5 positions (self, left, right, up, down) x 3 scales + 4 column blocks.
+N_BLOCKS = 19
+
+
+@dataclass(frozen=True)
+class Bank:
+    """One filter bank.
+
+    Attributes
+    ----------
+    name : str
+        e.g. ``"laws_y"``.
+    channels : tuple of str
+        YCbCr channels the bank reads.
+    filters : tuple of str
+        Names of its outputs, in order (``"E3L3"``, ``"Cb"``, ``"NB30"``, ``"canny"``).
+    """
+
+    name: str
+    channels: tuple[str, ...]
+    filters: tuple[str, ...]
+
+    @property
+    def n_filters(self) -> int:
+        """Number of filter outputs."""
+        return len(self.filters)
+
+
+#: The banks in canonical (union) order.
+BANKS: dict[str, Bank] = {
+    "laws_y": Bank("laws_y", ("Y",), LAWS_NAMES),
+    "haze_cbcr": Bank("haze_cbcr", ("Cb", "Cr"), ("Cb", "Cr")),
+    "nb_y": Bank("nb_y", ("Y",), NB_NAMES),
+    "canny_y": Bank("canny_y", ("Y",), ("canny",)),
+}
+#: Bank names of the union of all variants, in canonical order.
+UNION: tuple[str, ...] = tuple(BANKS)
+
+
+def check_banks(banks: Iterable[str]) -> tuple[str, ...]:
+    """Validate bank names and return them in canonical order (duplicates removed).
+
+    Raises
+    ------
+    ConfigError
+        On an unknown bank name.
+    """
+    banks = tuple(banks)
+    unknown = [b for b in banks if b not in BANKS]
+    if unknown:
+        raise ConfigError(
+            f"unknown filter bank(s) {', '.join(map(repr, unknown))}; valid: {', '.join(UNION)}"
+        )
+    return tuple(b for b in UNION if b in banks)
+
+
+@dataclass(frozen=True)
+class Cue:
+    """A cue variant: a name and the banks (canonical order) its features come from."""
+
+    name: str
+    banks: tuple[str, ...]
+
+
+#: The variants of the two papers (and SCN's bias-only floor).
+CUES: dict[str, Cue] = {
+    c.name: c
+    for c in (
+        Cue("saxena_nb", ("laws_y", "haze_cbcr", "nb_y")),
+        Cue("canny", ("laws_y", "haze_cbcr", "canny_y")),
+        Cue("haze", ("haze_cbcr",)),
+        Cue("texture_energy", ("laws_y",)),
+        Cue("texture_gradient", ("nb_y",)),
+        Cue("baseline", ()),
+    )
+}
+
+
+def get_cue(name: str) -> Cue:
+    """The :class:`Cue` called ``name``.
+
+    Raises
+    ------
+    ConfigError
+        If ``name`` is not a key of :data:`CUES`; the message lists the valid names.
+    """
+    try:
+        return CUES[name]
+    except (KeyError, TypeError):
+        raise ConfigError(f"unknown cue {name!r}; valid cues: {', '.join(CUES)}") from None
+
+
+@dataclass(frozen=True)
+class FeatureSettings:
+    """Every choice the papers leave open about the features (defaults: Make3D code).
+
+    Attributes
+    ----------
+    scales : tuple of int
+        Down-sampling factors, odd, strictly increasing, starting with 1.
+    powers : tuple of float
+        Exponents k of the energies sum |I * F|^k.
+    padding : {"replicate", "reflect"}
+        Border handling of every filter (``cv2.BORDER_REPLICATE`` / ``cv2.BORDER_REFLECT``).
+    canny_low, canny_high : float
+        Canny hysteresis thresholds on the uint8 Y channel.
+    canny_blur_sigma : float
+        Gaussian pre-smoothing sigma in pixels (0 = none).
+    canny_l2 : bool
+        L2 gradient norm in Canny.
+    canny_output : {"binary", "magnitude"}
+        0/1 edge map, or gradient magnitude on the edges.
+    """
+
+    scales: tuple[int, ...] = (1, 3, 9)
+    powers: tuple[float, ...] = (1, 2)
+    padding: str = "replicate"
+    canny_low: float = 50.0
+    canny_high: float = 150.0
+    canny_blur_sigma: float = 1.0
+    canny_l2: bool = True
+    canny_output: str = "binary"
+
+    def __post_init__(self) -> None:
+        try:
+            scales = tuple(int(s) for s in self.scales)
+            powers = tuple(float(p) for p in self.powers)
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"features.scales/powers: need sequences of numbers, got {self.scales!r}, "
+                f"{self.powers!r}"
+            ) from None
+        if (
+            not scales
+            or scales[0] != 1
+            or any(s % 2 == 0 for s in scales)
+            or any(b <= a for a, b in itertools.pairwise(scales))
+            or any(s != float(v) for s, v in zip(scales, self.scales, strict=True))
+        ):
+            raise ConfigError(
+                f"features.scales: need odd integers, strictly increasing, starting with 1; "
+                f"got {self.scales!r}"
+            )
+        if not powers or any(not p > 0 for p in powers) or len(set(powers)) != len(powers):
+            raise ConfigError(
+                f"features.powers: need distinct positive numbers, got {self.powers!r}"
+            )
+        if self.padding not in PADDING_MODES:
+            raise ConfigError(
+                f"features.padding: {self.padding!r} is not one of "
+                f"{', '.join(sorted(PADDING_MODES))}"
+            )
+        object.__setattr__(self, "scales", scales)
+        object.__setattr__(self, "powers", tuple(int(p) if p == int(p) else p for p in powers))
+        object.__setattr__(self, "canny_l2", bool(self.canny_l2))
+        object.__setattr__(self, "canny_low", float(self.canny_low))
+        object.__setattr__(self, "canny_high", float(self.canny_high))
+        object.__setattr__(self, "canny_blur_sigma", float(self.canny_blur_sigma))
+        self.canny  # validates the Canny fields  # noqa: B018
+
+    @property
+    def canny(self) -> CannySettings:
+        """The Canny fields as a :class:`~replication.features.filters.CannySettings`."""
+        return CannySettings(
+            low=self.canny_low,
+            high=self.canny_high,
+            blur_sigma=self.canny_blur_sigma,
+            l2=self.canny_l2,
+            output=self.canny_output,
+        )
+
+    @property
+    def n_blocks(self) -> int:
+        """Blocks of the context design: 5 per scale + 4 column blocks (19 by default)."""
+        return 5 * len(self.scales) + 4
+
+    def to_dict(self) -> dict:
+        """The settings as plain JSON-able values."""
+        d = asdict(self)
+        d["scales"] = list(self.scales)
+        d["powers"] = list(self.powers)
+        return d
+
+    def key(self) -> str:
+        """A stable hex digest of every setting and :data:`FEATURE_VERSION` (cache key)."""
+        payload = json.dumps(
+            {"version": FEATURE_VERSION, **self.to_dict()}, sort_keys=True, separators=(",", ":")
+        )
+        return hashlib.sha256(payload.encode()).hexdigest()[:20]
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping | None) -> FeatureSettings:
+        """Build settings from a config mapping; unknown keys raise :class:`ConfigError`."""
+        mapping = dict(mapping or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(mapping) - known)
+        if unknown:
+            raise ConfigError(
+                f"features: unknown key(s) {', '.join(unknown)}; valid: {', '.join(sorted(known))}"
+            )
+        for name in ("scales", "powers"):
+            if name in mapping and not isinstance(mapping[name], str | bytes):
+                try:
+                    mapping[name] = tuple(mapping[name])
+                except TypeError:
+                    raise ConfigError(
+                        f"features.{name}: need a list, got {mapping[name]!r}"
+                    ) from None
+        return cls(**mapping)
+
+
+def _banks_of(cue_or_banks: Cue | Iterable[str]) -> tuple[str, ...]:
+    banks = cue_or_banks.banks if isinstance(cue_or_banks, Cue) else cue_or_banks
+    return check_banks(banks)
+
+
+def n_base(cue_or_banks: Cue | Iterable[str], settings: FeatureSettings | None = None) -> int:
+    """Number of base energies of a cue: filters x powers (34, 24, 4, 18, 12, 0)."""
+    settings = settings or FeatureSettings()
+    nf = sum(BANKS[b].n_filters for b in _banks_of(cue_or_banks))
+    return nf * len(settings.powers)
+
+
+def n_blocks(settings: FeatureSettings | None = None) -> int:
+    """Number of context blocks (19 with the default 3 scales)."""
+    return (settings or FeatureSettings()).n_blocks
+
+
+def n_features(cue_or_banks: Cue | Iterable[str], settings: FeatureSettings | None = None) -> int:
+    """Features of a cue: ``n_blocks * n_base`` (646, 456, 76, 342, 228, 0 by default)."""
+    return n_blocks(settings) * n_base(cue_or_banks, settings)

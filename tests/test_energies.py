@@ -1,0 +1,204 @@
+"""Fast per-patch energies against the slow reference, and their invariants."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from replication.errors import ConfigError, DataError
+from replication.features.color import YCBCR_MATRIX
+from replication.features.context import base_index
+from replication.features.cues import CUES, UNION, FeatureSettings, n_base
+from replication.features.energies import band_edges, base_energies, grid_edges, scaled_shape
+from tests import reference_features as ref
+
+SAMPLE = Path("/work/shared/data/make3d-sample/img-op36-p-251t000.jpg")
+
+
+def textured(h, w, seed=0, blur=1.0):
+    rng = np.random.default_rng(seed)
+    img = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    if blur:
+        img = cv2.GaussianBlur(img, (0, 0), blur)
+    # add a few hard edges so that Canny fires
+    img[h // 3 : h // 2, :, 0] = 250
+    img[:, w // 4 : w // 4 + 3, 1] = 10
+    return img
+
+
+def jpeg_roundtrip(img, quality=85):
+    ok, buf = cv2.imencode(".jpg", img[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+    assert ok
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1].copy()
+
+
+def assert_matches(fast, slow):
+    assert fast.dtype == np.float32
+    assert fast.shape == slow.shape
+    if slow.size == 0:
+        return
+    atol = 1e-6 * max(float(np.abs(slow).max()), 1e-12)
+    np.testing.assert_allclose(fast, slow, rtol=1e-5, atol=atol)
+
+
+def test_grid_helpers():
+    np.testing.assert_array_equal(grid_edges(10, 3), [0, 3, 7, 10])
+    assert scaled_shape((2272, 1704), 3) == (757, 568)
+    assert scaled_shape((2272, 1704), 9) == (252, 189)
+    assert scaled_shape((4, 4), 9) == (1, 1)
+    np.testing.assert_array_equal(band_edges(np.array([0, 5, 10]), 10, 3), [0, 2, 3])
+
+
+@pytest.mark.parametrize("cue", [*CUES, "union"])
+def test_matches_reference_every_variant(cue):
+    banks = UNION if cue == "union" else CUES[cue].banks
+    img = textured(61, 83, seed=3)
+    s = FeatureSettings()
+    fast = base_energies(img, (7, 9), banks, s)
+    assert fast.shape == (3, 7, 9, n_base(banks, s))
+    assert_matches(fast, ref.energies(img, (7, 9), banks, s))
+
+
+@pytest.mark.parametrize(
+    "opts",
+    [
+        {"padding": "reflect"},
+        {"canny_output": "magnitude"},
+        {"canny_output": "magnitude", "canny_l2": False, "canny_blur_sigma": 0},
+        {"canny_low": 10, "canny_high": 30, "canny_blur_sigma": 2.0},
+        {"scales": [1, 3], "powers": [1, 2, 3]},
+    ],
+)
+def test_matches_reference_settings(opts):
+    img = jpeg_roundtrip(textured(50, 67, seed=4))
+    s = FeatureSettings.from_mapping(opts)
+    assert_matches(base_energies(img, (6, 8), UNION, s), ref.energies(img, (6, 8), UNION, s))
+
+
+def test_matches_reference_real_jpeg():
+    if not SAMPLE.exists():
+        pytest.skip("real Make3D sample image not available")
+    img = cv2.imread(str(SAMPLE), cv2.IMREAD_COLOR)[..., ::-1]
+    img = np.ascontiguousarray(cv2.resize(img, (85, 114), interpolation=cv2.INTER_AREA))
+    s = FeatureSettings()
+    assert_matches(base_energies(img, (11, 13), UNION, s), ref.energies(img, (11, 13), UNION, s))
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    h=st.integers(9, 48),
+    w=st.integers(9, 48),
+    fr=st.floats(0.05, 1.0),
+    fc=st.floats(0.05, 1.0),
+    seed=st.integers(0, 1000),
+    padding=st.sampled_from(["replicate", "reflect"]),
+)
+def test_property_random_grids(h, w, fr, fc, seed, padding):
+    n_r, n_c = max(1, int(h * fr)), max(1, int(w * fc))
+    img = textured(h, w, seed=seed, blur=0.7)
+    s = FeatureSettings(padding=padding)
+    assert_matches(
+        base_energies(img, (n_r, n_c), UNION, s), ref.energies(img, (n_r, n_c), UNION, s)
+    )
+
+
+def test_subset_banks_equal_union_columns():
+    img = textured(40, 52, seed=5)
+    union = base_energies(img, (5, 6), UNION)
+    for cue in CUES.values():
+        sub = base_energies(img, (5, 6), cue.banks)
+        np.testing.assert_array_equal(sub, union[..., base_index(cue.banks)])
+    # bank order given by the caller does not matter
+    np.testing.assert_array_equal(
+        base_energies(img, (5, 6), ["nb_y", "laws_y"]), union[..., base_index(("laws_y", "nb_y"))]
+    )
+
+
+def test_constant_image_zero_texture():
+    img = np.full((30, 40, 3), (120, 80, 200), np.uint8)
+    e = base_energies(img, (4, 5), UNION)
+    laws = base_index(("laws_y",))[2:]  # all but L3L3
+    # integer masks (Laws) and Canny give exact zeros
+    np.testing.assert_array_equal(e[..., laws], 0)
+    np.testing.assert_array_equal(e[..., base_index(("canny_y",))], 0)
+    # NB masks /2000 are not exact in float32: zero to rounding (Y ~ 100 gives |r| ~ 1e-5,
+    # against ~1e2 per pixel on a textured image)
+    nb = base_index(("nb_y",))
+    textured_nb = base_energies(textured(30, 40), (4, 5), ("nb_y",))
+    assert np.abs(e[..., nb]).max() < 1e-7 * textured_nb.max()
+    assert (e[..., base_index(("haze_cbcr",))] > 0).all()
+    assert (e[..., :2] > 0).all()
+
+
+def test_pure_chroma_change_moves_only_haze():
+    # (dR, dG, dB) = (15, -9, 7) leaves Y exactly unchanged: 65481*15 - 128553*9 + 24966*7 == 0
+    delta = np.array([15, -9, 7])
+    assert int(np.dot(YCBCR_MATRIX[0] * 1000, delta).round()) == 0
+    rng = np.random.default_rng(6)
+    img_a = cv2.GaussianBlur(rng.integers(20, 236, (36, 48, 3), dtype=np.uint8), (0, 0), 1)
+    img_b = (img_a.astype(int) + delta).astype(np.uint8)
+    np.testing.assert_allclose(ref.ycbcr(img_b)[..., 0], ref.ycbcr(img_a)[..., 0], atol=1e-9)
+    ea = base_energies(img_a, (4, 6), UNION)
+    eb = base_energies(img_b, (4, 6), UNION)
+    haze = base_index(("haze_cbcr",))
+    y_only = base_index(("laws_y", "nb_y"))
+    # at scale 1 (at coarser scales cv2.resize rounds each RGB channel, so Y moves by < 1 level)
+    np.testing.assert_allclose(eb[0][..., y_only], ea[0][..., y_only], rtol=1e-4, atol=1e-3)
+    assert (np.abs(eb[..., haze] - ea[..., haze]) > 1e-2 * ea[..., haze]).all()
+
+
+def test_chroma_change_keeps_y_filters_exactly(monkeypatch):
+    """Exact version: only Cb/Cr planes change -> only haze energies change."""
+    import replication.features.energies as en
+
+    img = textured(30, 44, seed=7)
+    base = base_energies(img, (4, 5), UNION)
+    real_transform = cv2.transform
+
+    def shifted(src, m):
+        out = real_transform(src, m)
+        if src.dtype == np.float32 and m[0, 3] == np.float32(128.0):  # Cb or Cr row
+            out = out + np.float32(7.0)
+        return out
+
+    monkeypatch.setattr(en.cv2, "transform", shifted)
+    moved = base_energies(img, (4, 5), UNION)
+    haze = base_index(("haze_cbcr",))
+    other = np.setdiff1d(np.arange(36), haze)
+    np.testing.assert_array_equal(moved[..., other], base[..., other])
+    assert (moved[..., haze] > base[..., haze]).all()
+
+
+def test_canny_binary_k1_equals_k2():
+    img = textured(64, 80, seed=8)
+    e = base_energies(img, (8, 8), ("canny_y",))
+    assert e[..., 0].sum() > 0
+    np.testing.assert_array_equal(e[..., 0], e[..., 1])
+    m = base_energies(img, (8, 8), ("canny_y",), FeatureSettings(canny_output="magnitude"))
+    assert (m[..., 1] >= m[..., 0]).all() and (m[..., 1] > m[..., 0]).any()
+
+
+def test_scales_window_geometry():
+    # L3L3 (a x16 smoothing mask) k=1 at scale 3 sums ~ the same pixels' mean over 3x3 patches
+    img = textured(180, 180, seed=9, blur=3.0)
+    e = base_energies(img, (18, 18), ("laws_y",))
+    win = sum(e[0, 8 + i, 8 + j, 0] for i in (-1, 0, 1) for j in (-1, 0, 1)) / 9
+    assert e[1, 8, 8, 0] == pytest.approx(win, rel=0.02)
+    win9 = e[0, 5:14, 5:14, 0].sum() / 81
+    assert e[2, 9, 9, 0] == pytest.approx(win9, rel=0.05)
+
+
+def test_baseline_and_errors():
+    img = textured(20, 20)
+    assert base_energies(img, (4, 4), ()).shape == (3, 4, 4, 0)
+    with pytest.raises(ConfigError):
+        base_energies(img, (4, 4), ("sobel",))
+    with pytest.raises(ConfigError):
+        base_energies(img, (30, 4), UNION)
+    with pytest.raises(DataError):
+        base_energies(img.astype(np.float32), (4, 4), UNION)
