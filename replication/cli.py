@@ -81,7 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = dsub.add_parser("verify", help="check every image/depth pair in DIR and print a table")
     v.add_argument("dir")
-    v.add_argument("--categories", default=None, help="categories.csv (default: DIR/categories.csv)")
+    v.add_argument(
+        "--categories", default=None, help="categories.csv (default: DIR/categories.csv)"
+    )
     v.add_argument("--max-depth", type=float, default=81.9, help="largest valid depth, metres")
     v.set_defaults(func=_data_verify)
 

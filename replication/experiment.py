@@ -23,7 +23,14 @@ from tqdm.auto import tqdm
 from replication import provenance
 from replication.errors import ConfigError
 from replication.metrics import evaluate
-from replication.model import RowModels, RowStatistics, row_statistics, solve_rows, target_transform
+from replication.model import (
+    RowModels,
+    RowStatistics,
+    energy_row_statistics,
+    row_statistics,
+    solve_rows,
+    target_transform,
+)
 
 log = logging.getLogger(__name__)
 
@@ -183,7 +190,6 @@ def training_statistics(
     per split); otherwise only those base energies (not cached).
     """
     from replication.features.cache import load_energies
-    from replication.features.context import rows_design
 
     def compute() -> RowStatistics:
         with timer("features_train"):
@@ -193,17 +199,14 @@ def training_statistics(
             depth, valid = load_depths(dataset, train)
         y_all = np.zeros(depth.shape)
         y_all[valid] = target_transform(depth[valid].astype(np.float64), target)
-
-        def design(r: int):
-            x = rows_design(energies, r, base_index)
-            m = valid[:, r, :].reshape(-1)
-            return x[m], y_all[:, r, :].reshape(-1)[m]
-
         bar = _bar(progress)
         with timer("gram"):
-            return row_statistics(
-                design,
-                depth.shape[1],
+            return energy_row_statistics(
+                energies,
+                y_all,
+                valid,
+                base_index,
+                settings.scales,
                 progress=(lambda it: bar(it, desc="normal equations", unit="row")) if bar else None,
             )
 
@@ -230,20 +233,23 @@ def _depth_range(dataset, stems) -> tuple[float, float]:
 
 
 def predict_grids(
-    model: RowModels, energies: np.ndarray | None, base_index: np.ndarray, n: int, grid: tuple
+    model: RowModels,
+    energies: np.ndarray | None,
+    base_index: np.ndarray,
+    n: int,
+    grid: tuple[int, int],
+    scales: tuple[int, ...] = (1, 3, 9),
 ) -> np.ndarray:
-    """Depth grids (N, R, C) float32 metres from base energies (N, S, R, C, B) or none."""
-    from replication.features.context import rows_design
-
+    """Depth grids (N, R, C) float32 metres from union base energies (N, S, R, C, 36) or none."""
     r_count, c_count = grid
     out = np.empty((n, r_count, c_count), np.float32)
-    for r in range(r_count):
-        if model.n_features == 0:
-            x = np.zeros((n * c_count, 0), np.float32)
-        else:
-            x = rows_design(energies, r, base_index)
-        out[:, r, :] = model.predict_row(r, x).reshape(n, c_count)
-    return out
+    if model.n_features == 0:
+        for r in range(r_count):
+            out[:, r, :] = model.predict_row(r, np.zeros((n * c_count, 0), np.float32)).reshape(
+                n, c_count
+            )
+        return out
+    return model.predict_energies(energies, scales, base_index)
 
 
 def run_experiment(cfg: Mapping | Any, out_dir: Path) -> dict:
@@ -358,7 +364,9 @@ def run_experiment(cfg: Mapping | Any, out_dir: Path) -> dict:
             )
         depth, valid = load_depths(dataset, split.test)
     with timer("predict"):
-        pred = predict_grids(model, energies, cue_base, len(split.test), dataset.grid_shape)
+        pred = predict_grids(
+            model, energies, cue_base, len(split.test), dataset.grid_shape, settings.scales
+        )
     del energies
     np.savez_compressed(
         out_dir / "predictions.npz",

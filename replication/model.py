@@ -19,7 +19,7 @@ union of all variants' features, and :func:`solve_rows` splits it for each varia
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -92,42 +92,70 @@ def inverse_target(y: np.ndarray, target: str) -> np.ndarray:
     return np.exp(y) if target == "log" else np.asarray(y)
 
 
-def _one_row(x: np.ndarray, y: np.ndarray) -> tuple:
-    """Statistics of one row: x (n, F) float32, y (n,) float64."""
-    n, f = x.shape
+def _finish(n, shift, yshift, gram, s1, szy, sy, syy) -> tuple:
+    """Centred, standardised statistics from sums over data shifted by (shift, yshift)."""
+    f = shift.shape[0]
     if n == 0:
         return 0, np.zeros(f), np.ones(f), np.zeros((f, f)), np.zeros(f), 0.0, 0.0
-    mean = x.mean(axis=0, dtype=np.float64)
-    # two-pass variance in float64 over chunks: float32 sums of squares of energies lose digits
-    var = np.zeros(f)
-    for i in range(0, n, _CHUNK):
-        d = x[i : i + _CHUNK].astype(np.float64) - mean
-        var += np.einsum("ij,ij->j", d, d)
-    scale = np.sqrt(var / n)
-    scale[~(scale > 0)] = 1.0
-    ybar = float(y.mean())
-    yc = y - ybar
-    gram = np.zeros((f, f))
-    zty = np.zeros(f)
-    m32 = mean.astype(np.float32)
-    inv32 = (1.0 / scale).astype(np.float32)
-    for i in range(0, n, _CHUNK):
-        z = (x[i : i + _CHUNK] - m32) * inv32
-        gram += z.T @ z
-        zty += z.T.astype(np.float64) @ yc[i : i + _CHUNK]
-    return n, mean, scale, gram, zty, ybar, float(yc @ yc)
+    d = s1 / n
+    mean = shift + d
+    gram = gram - np.outer(s1, d)
+    zty = szy - s1 * (sy / n)
+    ybar = yshift + sy / n
+    yy = syy - sy * sy / n
+    scale = np.sqrt(np.maximum(np.diag(gram), 0.0) / n)
+    # constant columns (exactly, or up to float32 rounding) carry nothing
+    const = ~(scale > 1e-6 * np.maximum(np.abs(mean), 1e-30))
+    scale[const] = 1.0
+    gram[const, :] = 0.0
+    gram[:, const] = 0.0
+    zty[const] = 0.0
+    gram /= np.outer(scale, scale)
+    zty /= scale
+    return n, mean, scale, gram, zty, ybar, yy
 
 
-def row_statistics(
-    design: Callable[[int], tuple[np.ndarray, np.ndarray]], n_rows: int, progress=None
-) -> RowStatistics:
+def _one_row(chunks: Iterable[tuple[np.ndarray, np.ndarray]]) -> tuple:
+    """Statistics of one row from chunks ``(x float32 (n_i, F), y float64 (n_i,))`` of its valid
+    patches.
+
+    One pass: every chunk is shifted by the first chunk's mean (the shifted-data algorithm, so
+    the centred sums lose no digits to cancellation), its Gram matrix is a float32 GEMM
+    accumulated into float64, and the exact centring is applied at the end (:func:`_finish`).
+    OpenBLAS's SGEMM beats its SSYRK on this machine, so the full product is formed.
+    """
+    n, shift, yshift = 0, None, 0.0
+    for x, y in chunks:
+        if shift is None:
+            f = x.shape[1]
+            gram, s1, szy, sy, syy = np.zeros((f, f)), np.zeros(f), np.zeros(f), 0.0, 0.0
+            if x.shape[0] == 0:
+                continue
+            shift = x.mean(axis=0, dtype=np.float64).astype(np.float32)
+            yshift = float(np.mean(y))
+        for i in range(0, x.shape[0], _CHUNK):
+            z = x[i : i + _CHUNK] - shift
+            u = np.asarray(y[i : i + _CHUNK], dtype=np.float64) - yshift
+            gram += z.T @ z
+            s1 += z.sum(axis=0, dtype=np.float64)
+            szy += z.T @ u.astype(np.float32)
+            sy += float(u.sum())
+            syy += float(u @ u)
+            n += z.shape[0]
+    if shift is None:
+        shift = np.zeros(f, np.float32)
+    return _finish(n, shift.astype(np.float64), yshift, gram, s1, szy, sy, syy)
+
+
+def row_statistics(design: Callable, n_rows: int, progress=None) -> RowStatistics:
     """Accumulate every row's normal equations.
 
     Parameters
     ----------
     design : callable
-        ``design(r) -> (x, y)``: the valid training patches of row ``r``, ``x`` float32
-        (n_r, F) features, ``y`` float64 (n_r,) targets.
+        ``design(r)`` gives the valid training patches of row ``r``: either one pair ``(x, y)``
+        or an iterable of such chunks, ``x`` float32 (n, F) features and ``y`` float64 (n,)
+        targets.
     n_rows : int
         Number of grid rows R.
     progress : callable, optional
@@ -138,9 +166,104 @@ def row_statistics(
     RowStatistics
     """
     rows = range(n_rows)
-    parts = [_one_row(*design(r)) for r in (progress(rows) if progress else rows)]
+    parts = []
+    for r in progress(rows) if progress else rows:
+        d = design(r)
+        if isinstance(d, tuple) and len(d) == 2 and isinstance(d[0], np.ndarray):
+            d = [d]
+        parts.append(_one_row(d))
+    return _stack(parts)
+
+
+def _stack(parts: list[tuple]) -> RowStatistics:
     n, mean, scale, gram, zty, ybar, yy = (np.array(p) for p in zip(*parts, strict=True))
     return RowStatistics(n.astype(np.int64), mean, scale, gram, zty, ybar, yy)
+
+
+def energy_row_statistics(
+    energies: np.ndarray,
+    target: np.ndarray,
+    valid: np.ndarray,
+    base_index: np.ndarray | None = None,
+    scales: Sequence[int] = (1, 3, 9),
+    progress=None,
+    patches_per_chunk: int = _CHUNK,
+) -> RowStatistics:
+    """Every row's normal equations straight from base energies, without a design in memory.
+
+    Parameters
+    ----------
+    energies : np.ndarray of float32, shape (N, S, R, C, B)
+        Base energies of the training images.
+    target : np.ndarray of float64, shape (N, R, C)
+        Regression target of every patch (any finite value where invalid).
+    valid : np.ndarray of bool, shape (N, R, C)
+    base_index : np.ndarray of int, optional
+        Base-energy columns to use (default all); see ``rows_design``.
+    scales : sequence of int
+    progress : callable, optional
+        Wraps the row iterator.
+    patches_per_chunk : int
+        Design rows per GEMM (a few images' worth).
+
+    Returns
+    -------
+    RowStatistics
+
+    Notes
+    -----
+    The design of a few images at a time is written into one reused buffer with two extra
+    columns, a one and the target, so a single float32 GEMM per chunk gives ``X'X``, ``X'1``,
+    ``n``, ``X'y``, ``1'y`` and ``y'y`` at once; invalid patches are zeroed rows.
+    """
+    from replication.features.context import column_means, rows_design
+
+    col_means = column_means(energies, base_index)
+    n_img, n_r, n_c = energies.shape[0], energies.shape[2], energies.shape[3]
+    f = col_means.shape[-1] * (5 * len(scales) + 4)
+    step = max(1, patches_per_chunk // n_c)
+    buf = np.empty((step, n_c, f + 2), np.float32)
+    rows = range(n_r)
+    parts = []
+    for r in progress(rows) if progress else rows:
+        shift = None
+        yshift = 0.0
+        g = np.zeros((f + 2, f + 2))
+        for i in range(0, n_img, step):
+            k = min(step, n_img - i)
+            b3 = buf[:k]
+            rows_design(
+                energies[i : i + k], r, base_index, scales, col_means[i : i + k], b3[..., :f]
+            )
+            m = valid[i : i + k, r]
+            if shift is None:
+                sel = b3[..., :f][m]
+                if sel.shape[0] == 0:
+                    continue
+                shift = sel.mean(axis=0, dtype=np.float64).astype(np.float32)
+                yshift = float(target[i : i + k, r][m].mean())
+            b3[..., :f] -= shift
+            b3[..., f] = 1.0
+            b3[..., f + 1] = target[i : i + k, r] - yshift
+            b3[~m] = 0.0
+            z = b3.reshape(k * n_c, f + 2)
+            g += z.T @ z
+        if shift is None:
+            parts.append(_finish(0, np.zeros(f), 0.0, None, None, None, 0.0, 0.0))
+            continue
+        parts.append(
+            _finish(
+                round(g[f, f]),
+                shift.astype(np.float64),
+                yshift,
+                g[:f, :f],
+                g[:f, f],
+                g[:f, f + 1],
+                g[f, f + 1],
+                g[f + 1, f + 1],
+            )
+        )
+    return _stack(parts)
 
 
 @dataclass
@@ -185,13 +308,79 @@ class RowModels:
             raise ModelError(
                 f"model expects {self.n_features} features per patch, got {x.shape[-1]}"
             )
-        z = (x.astype(np.float64) - self.mean[r]) / self.scale[r]
-        y = z @ self.theta[r] + self.bias[r]
+        # standardisation folded into the weights; centring first keeps float32 products
+        # accurate to ~1e-6 of ln depth without a float64 copy of the design
+        w = (self.theta[r] / self.scale[r]).astype(np.float32)
+        y = (x - self.mean[r].astype(np.float32)) @ w + self.bias[r]
         lo, hi = self.meta.get("depth_range", (None, None))
         d = inverse_target(y, self.meta.get("target", "log"))
         if lo is not None:
             d = np.clip(d, lo, hi)
         return d
+
+    def predict_energies(
+        self,
+        energies: np.ndarray,
+        scales: Sequence[int] = (1, 3, 9),
+        base_index: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Depth grids straight from base energies, without building any design matrix.
+
+        The model is linear in its 19 blocks, and each block is the base energies shifted by
+        whole patches, so every row's prediction is a handful of (k*C, B) x (B, 3) products of
+        the energy rows themselves, with the left/right shifts applied to the products.
+
+        Parameters
+        ----------
+        energies : np.ndarray of float32, shape (N, S, R, C, B)
+            Base energies (a cue's own, or the union with ``base_index`` selecting the cue's).
+        scales : sequence of int
+            Scale factors of the S axis.
+        base_index : np.ndarray of int, optional
+
+        Returns
+        -------
+        np.ndarray of float32, shape (N, R, C)
+            Depth in metres, clipped to the training range.
+        """
+        from replication.features.context import column_means
+
+        n_img, n_s, n_r, n_c = energies.shape[:4]
+        idx = None if base_index is None else np.asarray(base_index, dtype=np.intp)
+        n_b = energies.shape[-1] if idx is None else idx.size
+        n_blocks = 5 * n_s + 4
+        if self.n_features != n_blocks * n_b:
+            raise ModelError(
+                f"model expects {self.n_features} features per patch, energies give "
+                f"{n_blocks} blocks x {n_b} = {n_blocks * n_b}"
+            )
+        w_all = self.theta / self.scale  # weights on raw features, (R, F)
+        offset = self.bias - np.einsum("rf,rf->r", self.mean, w_all)
+        w_all = w_all.reshape(n_r, n_blocks, n_b)
+        cols = np.arange(n_c)
+        y = np.empty((n_img, n_r, n_c))
+        step = 8  # images per chunk: their float64 energies (~0.1 GB) are converted once
+        for i in range(0, n_img, step):
+            e = energies[i : i + step]
+            e = np.ascontiguousarray(e if idx is None else e[..., idx], dtype=np.float64)
+            col_means = column_means(e)  # (k, 4, C, B)
+            for r in range(n_r):
+                w = w_all[r]
+                acc = np.full((e.shape[0], n_c), offset[r])
+                for si, s in enumerate(scales):
+                    p = e[:, si, r] @ w[5 * si : 5 * si + 3].T  # self, left, right: (k, C, 3)
+                    acc += p[..., 0]
+                    acc += p[:, np.maximum(cols - s, 0), 1]
+                    acc += p[:, np.minimum(cols + s, n_c - 1), 2]
+                    acc += e[:, si, max(r - s, 0)] @ w[5 * si + 3]
+                    acc += e[:, si, min(r + s, n_r - 1)] @ w[5 * si + 4]
+                acc += np.einsum("nqcb,qb->nc", col_means, w[5 * n_s :])
+                y[i : i + step, r] = acc
+        d = inverse_target(y, self.meta.get("target", "log"))
+        lo, hi = self.meta.get("depth_range", (None, None))
+        if lo is not None:
+            d = np.clip(d, lo, hi)
+        return d.astype(np.float32)
 
     def save(self, path: Path) -> Path:
         """Write one ``.npz`` with arrays and JSON metadata, atomically."""

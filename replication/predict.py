@@ -26,7 +26,7 @@ def predict_depth(image: np.ndarray, model: RowModels) -> np.ndarray:
     np.ndarray of float32, shape (R, C)
         Depth in metres on the model's grid.
     """
-    from replication.features.context import feature_names, rows_design
+    from replication.features.context import feature_names
     from replication.features.cues import FeatureSettings
     from replication.features.energies import base_energies
 
@@ -44,9 +44,7 @@ def predict_depth(image: np.ndarray, model: RowModels) -> np.ndarray:
             out[r] = model.predict_row(r, np.zeros((c_count, 0), np.float32))
         return out
     energies = base_energies(image, (r_count, c_count), banks, settings)[None]
-    for r in range(r_count):
-        out[r] = model.predict_row(r, rows_design(energies, r))
-    return out
+    return model.predict_energies(energies, settings.scales)[0]
 
 
 def write_png(depth: np.ndarray, path: Path) -> Path:

@@ -30,7 +30,6 @@ def make_cfg(root: Path, cache: Path, cue: str, **split) -> dict:
     plain["dataset"]["root"] = str(root)
     plain["split"].update({"n_train": 32, "n_test": 8, "seed": 0, **split})
     plain.update(cache_dir=str(cache), progress=False, workers=2)
-    plain["features"].pop("color", None)
     return plain
 
 

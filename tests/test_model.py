@@ -31,7 +31,8 @@ def test_subset_of_union_equals_direct_fit():
     idx = np.array([4, 1, 2])
     union = solve_rows(row_statistics(lambda r: (xs[r], ys[r]), 3), idx, ridge=1e-6)
     direct = solve_rows(row_statistics(lambda r: (xs[r][:, idx], ys[r]), 3), ridge=1e-6)
-    np.testing.assert_allclose(union.theta, direct.theta, rtol=1e-6)
+    # float32 products: the same numbers up to rounding of a differently blocked update
+    np.testing.assert_allclose(union.theta, direct.theta, rtol=1e-5)
     np.testing.assert_allclose(union.bias, direct.bias)
 
 
@@ -51,9 +52,7 @@ def test_duplicate_and_constant_columns_stay_finite():
 
 def test_bias_only_and_empty_rows():
     ys = [np.log(np.array([2.0, 8.0])), np.zeros(0)]
-    model = solve_rows(
-        row_statistics(lambda r: (np.zeros((len(ys[r]), 0), np.float32), ys[r]), 2)
-    )
+    model = solve_rows(row_statistics(lambda r: (np.zeros((len(ys[r]), 0), np.float32), ys[r]), 2))
     assert model.n_features == 0
     assert np.exp(model.bias[0]) == pytest.approx(4.0)  # geometric mean
     assert model.bias[1] == model.bias[0]  # an empty row falls back to the mean target
@@ -100,3 +99,60 @@ def test_statistics_save_load(tmp_path):
     back = type(stats).load(tmp_path / "g.npz")
     np.testing.assert_array_equal(back.gram, stats.gram)
     assert back.n.tolist() == [500, 500, 500]
+
+
+def test_statistics_from_energies_match_the_explicit_design():
+    """The fused chunked path equals statistics of the explicitly built, masked design."""
+    from replication.features.context import column_means, rows_design
+    from replication.model import energy_row_statistics
+
+    rng = np.random.default_rng(5)
+    energies = rng.random((40, 3, 6, 9, 4), dtype=np.float32) * 50 + 3
+    valid = rng.random((40, 6, 9)) > 0.2
+    valid[:, 2] = False  # a row without any valid patch
+    y = rng.normal(2.0, 0.5, (40, 6, 9))
+    cm = column_means(energies)
+
+    def design(r):
+        m = valid[:, r].reshape(-1)
+        return rows_design(energies, r, col_means=cm)[m], y[:, r].reshape(-1)[m]
+
+    direct = row_statistics(design, 6)
+    fused = energy_row_statistics(energies, y, valid, patches_per_chunk=60)  # several chunks
+    assert fused.n.tolist() == direct.n.tolist() and fused.n[2] == 0
+    np.testing.assert_allclose(fused.mean, direct.mean, rtol=1e-6)
+    np.testing.assert_allclose(fused.gram, direct.gram, rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(fused.zty, direct.zty, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(fused.ybar, direct.ybar, rtol=1e-7)  # target rides in float32
+    a = solve_rows(fused, ridge=1e-6)
+    b = solve_rows(direct, ridge=1e-6)
+    x = rows_design(energies, 3, col_means=cm)
+    np.testing.assert_allclose(a.predict_row(3, x), b.predict_row(3, x), rtol=1e-4)
+
+
+def test_prediction_from_energies_equals_the_design_path():
+    """The block-wise prediction equals predict_row on explicitly built designs."""
+    from replication.features.context import column_means, rows_design
+    from replication.model import energy_row_statistics
+
+    rng = np.random.default_rng(6)
+    energies = rng.random((30, 3, 6, 9, 4), dtype=np.float32) * 50 + 3
+    valid = rng.random((30, 6, 9)) > 0.2
+    y = rng.normal(2.0, 0.5, (30, 6, 9))
+    model = solve_rows(
+        energy_row_statistics(energies, y, valid), meta={"depth_range": [0.5, 80.0]}
+    )
+    test = rng.random((3, 3, 6, 9, 4), dtype=np.float32) * 50 + 3
+    got = model.predict_energies(test)
+    cm = column_means(test)
+    for r in range(6):
+        want = model.predict_row(r, rows_design(test, r, col_means=cm)).reshape(3, 9)
+        np.testing.assert_allclose(got[:, r], want, rtol=1e-4)
+    # with a base-energy subset, as the experiment uses the union cache
+    idx = np.array([0, 2])
+    sub = solve_rows(energy_row_statistics(energies[..., idx], y, valid))
+    np.testing.assert_allclose(
+        sub.predict_energies(test, base_index=idx), sub.predict_energies(test[..., idx]), rtol=1e-6
+    )
+    with pytest.raises(ModelError, match="expects"):
+        sub.predict_energies(test)

@@ -1,5 +1,5 @@
 # Feature settings the papers leave open; the defaults follow the Make3D code (see docs/design.md).
-# color: bt601_studio      # MATLAB rgb2ycbcr: studio-range ITU-R BT.601
+color: bt601_studio      # MATLAB rgb2ycbcr: studio-range ITU-R BT.601
 scales: [1, 3, 9]
 powers: [1, 2]           # energy sum |I * F|^k over the patch
 padding: replicate       # replicate | reflect

@@ -144,6 +144,7 @@ def rows_design(
     base_index: np.ndarray | None = None,
     scales: Iterable[int] = DEFAULT_SCALES,
     col_means: np.ndarray | None = None,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Design matrix of one grid row for a batch of images.
 
@@ -160,6 +161,8 @@ def rows_design(
     col_means : np.ndarray of float32, shape (N, 4, C, B'), optional
         :func:`column_means` of the same ``energies`` and ``base_index``, computed once per
         batch instead of once per row (they do not depend on the row).
+    out : np.ndarray of float32, shape (N, C, n_blocks * B'), optional
+        Where to write (may be a column slice of a wider buffer); avoids a fresh allocation.
 
     Returns
     -------
@@ -169,27 +172,41 @@ def rows_design(
     scales = tuple(int(s) for s in scales)
     energies = np.asarray(energies)
     n_r, n_c = _check(energies, 5, row, scales)
-    if base_index is not None:
-        energies = energies[..., np.asarray(base_index, dtype=np.intp)]
-    n_img, n_b = energies.shape[0], energies.shape[-1]
-    cols = np.arange(n_c)
-    blocks = []
-    for si, s in enumerate(scales):
-        e = energies[:, si]
-        up, down = max(row - s, 0), min(row + s, n_r - 1)
-        left, right = np.maximum(cols - s, 0), np.minimum(cols + s, n_c - 1)
-        blocks += [e[:, row], e[:, row, left], e[:, row, right], e[:, up], e[:, down]]
+    idx = None if base_index is None else np.asarray(base_index, dtype=np.intp)
+
+    def pick(a: np.ndarray) -> np.ndarray:
+        # select base columns after slicing the row: never copy the whole batch
+        return a if idx is None else a[..., idx]
+
+    n_img = energies.shape[0]
+    n_b = energies.shape[-1] if idx is None else idx.size
     if col_means is None:
-        col_means = column_means(energies)
+        col_means = column_means(energies, idx)
     elif col_means.shape != (n_img, N_COLUMN_BLOCKS, n_c, n_b):
         raise ConfigError(
             f"col_means has shape {col_means.shape}, expected {(n_img, N_COLUMN_BLOCKS, n_c, n_b)}"
         )
-    blocks += [col_means[:, q] for q in range(N_COLUMN_BLOCKS)]
-    out = np.empty((n_img, n_c, len(blocks), n_b), np.float32)
-    for i, blk in enumerate(blocks):
-        out[:, :, i] = blk
-    return out.reshape(n_img * n_c, len(blocks) * n_b)
+    n_blocks = 5 * len(scales) + N_COLUMN_BLOCKS
+    if out is None:
+        out = np.empty((n_img, n_c, n_blocks * n_b), np.float32)
+    if out.shape != (n_img, n_c, n_blocks * n_b) or (out.size and out.strides[-1] != out.itemsize):
+        raise ValueError(f"out must be ({n_img}, {n_c}, {n_blocks * n_b}) with unit last stride")
+    flat = out
+    out = np.lib.stride_tricks.as_strided(
+        flat, (n_img, n_c, n_blocks, n_b), (*flat.strides[:2], n_b * flat.itemsize, flat.itemsize)
+    )
+    cols = np.arange(n_c)
+    for si, s in enumerate(scales):
+        up, down = max(row - s, 0), min(row + s, n_r - 1)
+        left, right = np.maximum(cols - s, 0), np.minimum(cols + s, n_c - 1)
+        e_row = pick(energies[:, si, row])  # (N, C, B')
+        out[:, :, 5 * si] = e_row
+        out[:, :, 5 * si + 1] = e_row[:, left]
+        out[:, :, 5 * si + 2] = e_row[:, right]
+        out[:, :, 5 * si + 3] = pick(energies[:, si, up])
+        out[:, :, 5 * si + 4] = pick(energies[:, si, down])
+    out[:, :, 5 * len(scales) :] = col_means.transpose(0, 2, 1, 3)
+    return flat.reshape(n_img * n_c, n_blocks * n_b) if flat.flags.c_contiguous else flat
 
 
 def row_design(

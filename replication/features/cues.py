@@ -148,6 +148,9 @@ class FeatureSettings:
         L2 gradient norm in Canny.
     canny_output : {"binary", "magnitude"}
         0/1 edge map, or gradient magnitude on the edges.
+    color : {"bt601_studio"}
+        Colour transform: MATLAB ``rgb2ycbcr`` (studio-range BT.601), the only one implemented;
+        a field so that runs and reports name it.
     """
 
     scales: tuple[int, ...] = (1, 3, 9)
@@ -158,8 +161,11 @@ class FeatureSettings:
     canny_blur_sigma: float = 1.0
     canny_l2: bool = True
     canny_output: str = "binary"
+    color: str = "bt601_studio"
 
     def __post_init__(self) -> None:
+        if self.color != "bt601_studio":
+            raise ConfigError(f"features.color: {self.color!r} is not one of bt601_studio")
         try:
             scales = tuple(int(s) for s in self.scales)
             powers = tuple(float(p) for p in self.powers)

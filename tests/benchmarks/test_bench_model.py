@@ -14,9 +14,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from replication.features.context import base_index, feature_names, rows_design
+from replication.features.context import base_index, feature_names
 from replication.features.cues import CUES, FeatureSettings
-from replication.model import RowModels, row_statistics, solve_rows
+from replication.model import RowModels, energy_row_statistics, solve_rows
 
 GRID = (55, 305)
 FULL = (2272, 1704)
@@ -26,18 +26,14 @@ FIT_SCRIPT = textwrap.dedent(
     """
     import json, resource, sys, time
     import numpy as np
-    from replication.features.context import rows_design
-    from replication.model import row_statistics, solve_rows
+    from replication.model import energy_row_statistics, solve_rows
     n_img, b = int(sys.argv[1]), int(sys.argv[2])
     rng = np.random.default_rng(0)
     energies = rng.random((n_img, 3, 55, 305, b), dtype=np.float32)
     valid = rng.random((n_img, 55, 305)) > 0.1
     y = rng.normal(2.5, 0.8, (n_img, 55, 305))
-    def design(r):
-        m = valid[:, r].reshape(-1)
-        return rows_design(energies, r)[m], y[:, r].reshape(-1)[m]
     t = time.perf_counter()
-    model = solve_rows(row_statistics(design, 55))
+    model = solve_rows(energy_row_statistics(energies, y, valid))
     wall = time.perf_counter() - t
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     print(json.dumps({"wall_s": wall, "peak_gb": peak, "n_features": model.n_features}))
@@ -59,12 +55,8 @@ def fit_inputs():
 def test_fit_646_features_300_images(benchmark, fit_inputs):
     energies, valid, y = fit_inputs
 
-    def design(r):
-        m = valid[:, r].reshape(-1)
-        return rows_design(energies, r)[m], y[:, r].reshape(-1)[m]
-
     def fit():
-        return solve_rows(row_statistics(design, GRID[0]))
+        return solve_rows(energy_row_statistics(energies, y, valid))
 
     benchmark.extra_info.update({"measure": "fit", "cue": "saxena_nb", "n_images": 300})
     model = benchmark.pedantic(fit, rounds=2, iterations=1)
