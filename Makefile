@@ -79,9 +79,10 @@ bench-compare: $(STAMP) ## compare with the last `make bench` run (or BENCH_BASE
 report: $(STAMP) ## build reports/REPORT.md from RUNS_DIR and the benchmark JSON
 	$(PY) -m replication report --runs $(RUNS_DIR) --out reports/REPORT.md --benchmarks $(BENCH_DIR)/benchmarks.json
 
+BENCH_TARGET ?= bench
 replicate: $(STAMP) ## set up, build the data (DATA=DIR for a real Make3D folder), sweep, benchmark, report
 	@start=$$(date +%s); \
-	$(MAKE) --no-print-directory sweep && $(MAKE) --no-print-directory bench && \
+	$(MAKE) --no-print-directory sweep && $(MAKE) --no-print-directory $(BENCH_TARGET) && \
 	$(MAKE) --no-print-directory report && echo "replicate: done in $$(( $$(date +%s) - start )) s; see reports/REPORT.md"
 
 check: $(STAMP) ## accuracy regression gate: small fixed run of every variant vs tests/baselines/

@@ -19,7 +19,9 @@ union of all variants' features, and :func:`solve_rows` splits it for each varia
 from __future__ import annotations
 
 import json
+import threading
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -222,10 +224,12 @@ def energy_row_statistics(
     n_img, n_r, n_c = energies.shape[0], energies.shape[2], energies.shape[3]
     f = col_means.shape[-1] * (5 * len(scales) + 4)
     step = max(1, patches_per_chunk // n_c)
-    buf = np.empty((step, n_c, f + 2), np.float32)
-    rows = range(n_r)
-    parts = []
-    for r in progress(rows) if progress else rows:
+    local = threading.local()
+
+    def one(r: int) -> tuple:
+        if not hasattr(local, "buf"):  # one reused design buffer per thread
+            local.buf = np.empty((step, n_c, f + 2), np.float32)
+        buf = local.buf
         shift = None
         yshift = 0.0
         g = np.zeros((f + 2, f + 2))
@@ -249,20 +253,31 @@ def energy_row_statistics(
             z = b3.reshape(k * n_c, f + 2)
             g += z.T @ z
         if shift is None:
-            parts.append(_finish(0, np.zeros(f), 0.0, None, None, None, 0.0, 0.0))
-            continue
-        parts.append(
-            _finish(
-                round(g[f, f]),
-                shift.astype(np.float64),
-                yshift,
-                g[:f, :f],
-                g[:f, f],
-                g[:f, f + 1],
-                g[f, f + 1],
-                g[f + 1, f + 1],
-            )
+            return _finish(0, np.zeros(f), 0.0, None, None, None, 0.0, 0.0)
+        return _finish(
+            round(g[f, f]),
+            shift.astype(np.float64),
+            yshift,
+            g[:f, :f],
+            g[:f, f],
+            g[:f, f + 1],
+            g[f, f + 1],
+            g[f + 1, f + 1],
         )
+
+    # The design assembly is single-threaded NumPy; the GEMM is BLAS. Rather than one row at a
+    # time with a multi-threaded GEMM (cores idle during assembly), run as many rows at once as
+    # BLAS had threads, each with a one-thread GEMM (NumPy and BLAS release the GIL).
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    n_threads = max([p.get("num_threads", 1) for p in threadpool_info()] or [1])
+    rows = range(n_r)
+    if n_threads <= 1:
+        parts = [one(r) for r in (progress(rows) if progress else rows)]
+    else:
+        with threadpool_limits(limits=1), ThreadPoolExecutor(n_threads) as pool:
+            it = pool.map(one, rows)
+            parts = list(progress(it) if progress else it)
     return _stack(parts)
 
 

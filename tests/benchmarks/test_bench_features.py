@@ -17,7 +17,7 @@ from threadpoolctl import threadpool_limits
 from replication.features.cues import CUES, UNION
 from replication.features.energies import base_energies
 
-SAMPLE = Path("/work/shared/data/make3d-sample/img-op36-p-251t000.jpg")
+SAMPLE = Path(__file__).resolve().parents[3] / "shared/data/make3d-sample/img-op36-p-251t000.jpg"
 GRID = (55, 305)
 ROUNDS = 5
 

@@ -85,7 +85,7 @@ def _random_model(banks, settings) -> RowModels:
     return RowModels(
         mean=rng.random((GRID[0], f)),
         scale=rng.random((GRID[0], f)) + 0.5,
-        theta=rng.normal(0, 0.01, (GRID[0], f)),
+        theta=rng.normal(0, 1e-3 / np.sqrt(max(f, 1)), (GRID[0], f)),
         bias=np.full(GRID[0], 2.5),
         rank=np.full(GRID[0], f),
         cond=np.ones(GRID[0]),
