@@ -17,7 +17,7 @@ from replication.features.cues import CUES, UNION, FeatureSettings, n_base
 from replication.features.energies import band_edges, base_energies, grid_edges, scaled_shape
 from tests import reference_features as ref
 
-SAMPLE = Path("/work/shared/data/make3d-sample/img-op36-p-251t000.jpg")
+SAMPLE = Path(__file__).resolve().parents[2] / "shared/data/make3d-sample/img-op36-p-251t000.jpg"
 
 
 def textured(h, w, seed=0, blur=1.0):

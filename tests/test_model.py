@@ -139,9 +139,7 @@ def test_prediction_from_energies_equals_the_design_path():
     energies = rng.random((30, 3, 6, 9, 4), dtype=np.float32) * 50 + 3
     valid = rng.random((30, 6, 9)) > 0.2
     y = rng.normal(2.0, 0.5, (30, 6, 9))
-    model = solve_rows(
-        energy_row_statistics(energies, y, valid), meta={"depth_range": [0.5, 80.0]}
-    )
+    model = solve_rows(energy_row_statistics(energies, y, valid), meta={"depth_range": [0.5, 80.0]})
     test = rng.random((3, 3, 6, 9, 4), dtype=np.float32) * 50 + 3
     got = model.predict_energies(test)
     cm = column_means(test)

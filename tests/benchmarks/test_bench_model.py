@@ -63,16 +63,23 @@ def test_fit_646_features_300_images(benchmark, fit_inputs):
     assert model.n_features == 646
 
 
-def test_fit_peak_memory():
+def test_fit_peak_memory(benchmark):
     """Peak resident memory of the 646-feature fit on 300 images, in its own process."""
     b = len(base_index(CUES["saxena_nb"].banks))
-    out = subprocess.run(
-        [sys.executable, "-c", FIT_SCRIPT, "300", str(b)],
-        capture_output=True,
-        text=True,
-        check=True,
+
+    def run():
+        out = subprocess.run(
+            [sys.executable, "-c", FIT_SCRIPT, "300", str(b)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    res = benchmark.pedantic(run, rounds=1, iterations=1)
+    benchmark.extra_info.update(
+        {"measure": "fit_process", "cue": "saxena_nb", "peak_rss_gb": res["peak_gb"]}
     )
-    res = json.loads(out.stdout.strip().splitlines()[-1])
     print(f"fit: {res['wall_s']:.1f} s, peak {res['peak_gb']:.2f} GB")
     assert res["n_features"] == 646
     assert res["peak_gb"] <= 6.0
@@ -85,7 +92,7 @@ def _random_model(banks, settings) -> RowModels:
     return RowModels(
         mean=rng.random((GRID[0], f)),
         scale=rng.random((GRID[0], f)) + 0.5,
-        theta=rng.normal(0, 1e-3 / np.sqrt(max(f, 1)), (GRID[0], f)),
+        theta=np.zeros((GRID[0], f)),  # the cost does not depend on the values
         bias=np.full(GRID[0], 2.5),
         rank=np.full(GRID[0], f),
         cond=np.ones(GRID[0]),
