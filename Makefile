@@ -38,12 +38,14 @@ format: $(STAMP) ## apply ruff format and fixes
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
+# ON_BAD=skip: leave out bad files of a real download (recorded in each run's skipped.json)
+ON_BAD ?= raise
 ifeq ($(strip $(DATA)),)
 DATA_ROOT := $(SYNTH_DIR)
-DATA_ARGS := dataset=synthetic dataset.root=$(SYNTH_DIR)
+DATA_ARGS := dataset=synthetic dataset.root=$(SYNTH_DIR) dataset.on_bad=$(ON_BAD)
 else
 DATA_ROOT := $(DATA)
-DATA_ARGS := dataset=make3d dataset.root=$(DATA)
+DATA_ARGS := dataset=make3d dataset.root=$(DATA) dataset.on_bad=$(ON_BAD)
 endif
 
 synthetic: $(STAMP) ## generate the embedded synthetic Make3D set once (cached in data/)
@@ -51,7 +53,7 @@ synthetic: $(STAMP) ## generate the embedded synthetic Make3D set once (cached i
 
 data: $(STAMP)
 	@if [ -z "$(strip $(DATA))" ]; then $(MAKE) --no-print-directory synthetic; fi
-	$(PY) -m replication extract $(DATA_ROOT) --cache .cache/features
+	$(PY) -m replication extract $(DATA_ROOT) --cache .cache/features --on-bad $(ON_BAD)
 
 sweep: data ## run every variant over 5 split seeds (SEEDS=0,1,2,3,4) into RUNS_DIR
 	rm -rf $(RUNS_DIR)

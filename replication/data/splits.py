@@ -168,7 +168,7 @@ def make_split(
     if n_train + n_test > len(pool):
         raise ConfigError(
             f"n_train + n_test = {n_train} + {n_test} = {n_train + n_test} is more than the "
-            f"{len(pool)} stems of the data set"
+            f"{len(pool)} stems of the data set (set split.n_train and split.n_test)"
         )
     groups: dict[str, list[str]] = {}
     if categories is None:
