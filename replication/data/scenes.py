@@ -10,23 +10,24 @@ world Y and Z components only on its row. Every intersection below is written wi
 vectors and (H, 1) row vectors, so NumPy broadcasts them into (H, W) only where needed.
 
 Rendering is deferred: every primitive is intersected inside its projected bounding box
-(z-buffered, near to far), writing per pixel the ray parameter, a surface id and the texture
-coordinates, mip level and Lambertian shading of the winning surface. A second pass, in row
-strips that stay in cache, looks the textures up (trilinear, from a mip-mapped atlas whose texels
-are fixed in world units, so far textures average out instead of aliasing), applies Koschmieder's
-law with the Euclidean distance, adds sensor noise and quantises.
+(z-buffered, near to far, in row strips), writing per pixel only the ray parameter and a surface
+id. A second pass, in the same row strips (which stay in cache), evaluates once per visible pixel
+the texture coordinates, mip level and Lambertian shading of its surface, looks the textures up
+(trilinear, from a mip-mapped atlas whose texels are fixed in world units, so far textures average
+out instead of aliasing), applies Koschmieder's law with the Euclidean distance, adds sensor noise
+and quantises. Everything per pixel is float32 (the depth grid is traced in float64).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import lru_cache
 
 import cv2
 import numpy as np
 
-GENERATOR_VERSION = "2"  # 2: sky and far ground at the laser maximum (81.9 m)
+GENERATOR_VERSION = "3"  # 2: sky/far ground at 81.9 m; 3: float32 shading, deferred surface pass
 MAKE3D_IMAGE_SIZE = (2272, 1704)  # (height, width) in pixels
 MAKE3D_GRID_SHAPE = (55, 305)  # (rows, columns)
 # Make3D camera for a 1704 x 2272 image, pixels: fx, fy, cx, cy.
@@ -284,6 +285,7 @@ class Rays:
     dz: np.ndarray
     norm2: np.ndarray
     log2_norm2: np.ndarray
+    norm: np.ndarray  # |d| (H, W)
 
     def index_range(self, lo: float, hi: float, axis: int) -> tuple[int, int]:
         """Indices of the rays whose pixel coordinate lies in [lo, hi] (axis 0 rows, 1 cols)."""
@@ -299,7 +301,7 @@ def _normalised(xs_key: tuple, ys_key: tuple, intr: tuple, dtype: str):
     xn = ((xs - cx) / fx).astype(dtype)[None, :]
     yn = ((ys - cy) / fy).astype(dtype)[:, None]
     norm2 = (xn * xn + yn * yn + 1).astype(dtype)
-    return xs, ys, xn, yn, norm2, np.log2(norm2)
+    return xs, ys, xn, yn, norm2, np.log2(norm2), np.sqrt(norm2)
 
 
 def make_rays(cam: Camera, shape: tuple[int, int], dtype: str = "float32") -> Rays:
@@ -312,11 +314,11 @@ def make_rays(cam: Camera, shape: tuple[int, int], dtype: str = "float32") -> Ra
     # Cell centres in pixel coordinates: ((i + 0.5) * H / R - 0.5).
     xs_key = (0.5 * w / c - 0.5, (c - 0.5) * w / c - 0.5, c)
     ys_key = (0.5 * h / r - 0.5, (r - 0.5) * h / r - 0.5, r)
-    xs, ys, xn, yn, norm2, log2_norm2 = _normalised(xs_key, ys_key, cam.intrinsics, dtype)
+    xs, ys, xn, yn, norm2, log2_norm2, norm = _normalised(xs_key, ys_key, cam.intrinsics, dtype)
     s, co = math.sin(cam.pitch), math.cos(cam.pitch)
     dy = (s - co * yn).astype(dtype)
     dz = (co + s * yn).astype(dtype)
-    return Rays(xs, ys, xn, yn, xn, dy, dz, norm2, log2_norm2)
+    return Rays(xs, ys, xn, yn, xn, dy, dz, norm2, log2_norm2, norm)
 
 
 # --------------------------------------------------------------------------------------------
@@ -381,17 +383,26 @@ class Cylinder(Prim):
         a = dx * dx + dz * dz
         b = (ox * dx) + (oz * dz)  # half of the usual b
         c = ox * ox + oz * oz - self.r * self.r
-        disc = b * b - a * c
-        t = (-b - np.sqrt(np.maximum(disc, 0))) / a
-        y = h + t * dy
-        ok = (disc >= 0) & (y >= self.y0) & (y <= self.y1) & (t > 0)
-        return np.where(ok, t, _INF), None
+        disc = b * b
+        disc -= a * c
+        ok = disc >= 0
+        np.sqrt(disc, out=disc, where=ok)
+        disc += b
+        t = np.negative(disc, out=disc)
+        t /= a
+        y = t * dy
+        ok &= y >= self.y0 - h
+        ok &= y <= self.y1 - h
+        ok &= t > 0
+        np.copyto(t, _INF, where=~ok)
+        return t
 
-    def surface(self, px, py, pz, aux):
-        nx = (px - self.cx) / self.r
-        nz = (pz - self.cz) / self.r
-        u = np.arctan2(nz, nx) * self.r
-        return u, py, nx, np.zeros_like(nx), nz
+    def surface(self, px, py, pz):
+        nx = (px - self.cx) * (1 / self.r)
+        nz = (pz - self.cz) * (1 / self.r)
+        u = np.arctan2(nz, nx)
+        u *= self.r
+        return u, py, nx, 0.0, nz
 
 
 @dataclass
@@ -415,24 +426,70 @@ class Ellipsoid(Prim):
             self.cz + self.rz,
         )
 
+    def screen_bounds(self, cam: Camera) -> tuple[float, float, float, float] | None:
+        """Exact pixel extent (x0, x1, y0, y1) of the silhouette, or None (camera too close).
+
+        The image lines x = const (y = const) are the planes through the camera containing its
+        Y (X) axis; the bounds are the two such planes tangent to the ellipsoid, where
+        ``(n . (c - C))**2 = sum(n_i**2 r_i**2)``: a quadratic in ``cx - x`` (``cy - y``).
+        """
+        fx, fy, pcx, pcy = cam.intrinsics
+        s, c = math.sin(cam.pitch), math.cos(cam.pitch)
+        ey = self.cy - cam.height
+        zc = s * ey + c * self.cz  # camera-frame depth of the centre
+        yc = -c * ey + s * self.cz
+        rx2, ry2, rz2 = self.rx**2, self.ry**2, self.rz**2
+        a = zc * zc - (s * s * ry2 + c * c * rz2)
+        if zc <= 0 or a <= 1e-9 * zc * zc:
+            return None
+        out = []
+        for half_b, cc, centre in (
+            (zc * fx * self.cx, (fx * self.cx) ** 2 - fx * fx * rx2, pcx),
+            (
+                zc * fy * yc - fy * s * c * (rz2 - ry2),
+                (fy * yc) ** 2 - fy * fy * (c * c * ry2 + s * s * rz2),
+                pcy,
+            ),
+        ):
+            disc = half_b * half_b - a * cc
+            if disc < 0:
+                return None
+            r = math.sqrt(disc)
+            w0, w1 = (-half_b - r) / a, (-half_b + r) / a
+            out += [centre - w1, centre - w0]
+        return out[0], out[1], out[2], out[3]
+
     def hit(self, h, dx, dy, dz):
         ox, oy, oz = -self.cx / self.rx, (h - self.cy) / self.ry, -self.cz / self.rz
         ex, ey, ez = dx / self.rx, dy / self.ry, dz / self.rz
         a = ex * ex + (ey * ey + ez * ez)
         b = ox * ex + (oy * ey + oz * ez)
         c = ox * ox + oy * oy + oz * oz - 1.0
-        disc = b * b - a * c
-        t = (-b - np.sqrt(np.maximum(disc, 0))) / a
-        y = h + t * dy
-        ok = (disc >= 0) & (t > 0) & (y >= 0)
-        return np.where(ok, t, _INF), None
+        disc = b * b
+        disc -= a * c
+        ok = disc >= 0
+        np.sqrt(disc, out=disc, where=ok)
+        disc += b
+        t = np.negative(disc, out=disc)
+        t /= a
+        ok &= t > 0
+        ok &= t * dy >= -h
+        np.copyto(t, _INF, where=~ok)
+        return t
 
-    def surface(self, px, py, pz, aux):
+    def surface(self, px, py, pz):
         qx, qy, qz = (px - self.cx) / self.rx, (py - self.cy) / self.ry, (pz - self.cz) / self.rz
-        nx, ny, nz = qx / self.rx, qy / self.ry, qz / self.rz
-        inv = 1 / np.sqrt(nx * nx + ny * ny + nz * nz)
-        u = np.arctan2(qz, qx) * (0.5 * (self.rx + self.rz))
-        return u, py, nx * inv, ny * inv, nz * inv
+        nx, ny, nz = qx * (1 / self.rx), qy * (1 / self.ry), qz * (1 / self.rz)
+        inv = nx * nx + ny * ny
+        inv += nz * nz
+        np.sqrt(inv, out=inv)
+        np.reciprocal(inv, out=inv)
+        u = np.arctan2(qz, qx)
+        u *= 0.5 * (self.rx + self.rz)
+        nx *= inv
+        ny *= inv
+        nz *= inv
+        return u, py, nx, ny, nz
 
 
 @dataclass
@@ -463,36 +520,45 @@ class Box(Prim):
         ox = -self.cx * c + self.cz * s
         oz = -self.cx * s - self.cz * c
         with np.errstate(divide="ignore", invalid="ignore"):
-            ix = 1 / (dx * c - dz * s)
-            iz = 1 / (dx * s + dz * c)
-            iy = 1 / dy
+            ix = dx * c - dz * s
+            np.reciprocal(ix, out=ix)
+            iz = dx * s + dz * c
+            np.reciprocal(iz, out=iz)
+            iy = 1 / dy  # (rows, 1)
             ax, bx = (-self.hx - ox) * ix, (self.hx - ox) * ix
             az, bz = (-self.hz - oz) * iz, (self.hz - oz) * iz
             ay, by = (self.y0 - h) * iy, (self.y1 - h) * iy
-        txn, txf = np.minimum(ax, bx), np.maximum(ax, bx)
-        tzn, tzf = np.minimum(az, bz), np.maximum(az, bz)
-        tyn, tyf = np.minimum(ay, by), np.maximum(ay, by)
-        tn = np.maximum(np.maximum(txn, tzn), tyn)
-        tf = np.minimum(np.minimum(txf, tzf), tyf)
-        ok = (tf >= tn) & (tn > 0)
-        return np.where(ok, tn, _INF), (txn, tzn)
+            tn = np.minimum(ax, bx)
+            tf = np.maximum(ax, bx, out=ax)
+            np.maximum(tn, np.minimum(az, bz, out=ix), out=tn)
+            np.minimum(tf, np.maximum(az, bz, out=iz), out=tf)
+            np.maximum(tn, np.minimum(ay, by), out=tn)
+            np.minimum(tf, np.maximum(ay, by), out=tf)
+            ok = tf >= tn
+            ok &= tn > 0
+        np.copyto(tn, _INF, where=~ok)
+        return tn
 
-    def surface(self, px, py, pz, aux):
-        txn, tzn, tn = aux
+    def surface(self, px, py, pz):
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        lx = (px - self.cx) * c - (pz - self.cz) * s
-        lz = (px - self.cx) * s + (pz - self.cz) * c
-        fx = txn >= tn
-        fz = ~fx & (tzn >= tn)
-        fy = ~fx & ~fz
-        sx = np.where(lx > 0, 1.0, -1.0).astype(px.dtype)
-        sz = np.where(lz > 0, 1.0, -1.0).astype(px.dtype)
+        qx, qz = px - self.cx, pz - self.cz
+        lx = qx * c - qz * s
+        lz = qx * s + qz * c
+        # the face hit is the one the point lies on: least distance to a bounding plane
+        ex = self.hx - np.abs(lx)
+        ez = self.hz - np.abs(lz)
+        mid, half = 0.5 * (self.y0 + self.y1), 0.5 * (self.y1 - self.y0)
+        ey = half - np.abs(py - mid)
+        fx = ex <= np.minimum(ez, ey)
+        fz = ~fx & (ez <= ey)
+        fy = ~(fx | fz)
+        one = px.dtype.type(1)
         # Local face normals (x', y, z') -> world (x, z): x' axis (c, -s), z' axis (s, c).
-        nlx = np.where(fx, sx, 0).astype(px.dtype)
-        nlz = np.where(fz, sz, 0).astype(px.dtype)
-        ny = np.where(fy, np.where(py > 0.5 * (self.y0 + self.y1), 1.0, -1.0), 0).astype(px.dtype)
+        nlx = np.copysign(one, lx) * fx
+        nlz = np.copysign(one, lz) * fz
+        ny = np.copysign(one, py - mid) * fy
         nx = nlx * c + nlz * s
-        nz = -nlx * s + nlz * c
+        nz = nlz * c - nlx * s
         u = np.where(fx, lz, lx)
         v = np.where(fy, lz, py)
         return u, v, nx, ny, nz
@@ -571,8 +637,11 @@ class _Builder:
     def add(self, prim: Prim) -> None:
         if len(self.surfaces) >= 255:  # surface ids are uint8
             return
-        prim.offset = tuple(self.rng.uniform(0, _TEX, 2))
+        prim.offset = tuple(float(o) for o in self.rng.uniform(0, _TEX, 2))
         prim.sid = self.surface(prim.material, prim.colour)
+        for f in fields(prim):  # Python floats: NumPy scalars would promote float32 to float64
+            if isinstance(getattr(prim, f.name), np.floating):
+                setattr(prim, f.name, float(getattr(prim, f.name)))
         self.prims.append(prim)
 
     def clear_of_camera(self, pts_xz: np.ndarray, margin: float) -> bool:
@@ -816,7 +885,7 @@ def sample_scene(
         exposure=float(rng.uniform(0.85, 1.15)),
         noise_sigma=float(rng.uniform(0.004, 0.012)),
         noise_offset=int(rng.integers(0, 1 << 16)),
-        ground_offset=tuple(rng.uniform(0, _TEX, 2)),
+        ground_offset=tuple(float(o) for o in rng.uniform(0, _TEX, 2)),
     )
     b = _Builder(rng)
     if indoor:
@@ -835,14 +904,12 @@ def sample_scene(
 
 @dataclass
 class GBuffer:
-    """Per-ray results of tracing: (H, W) arrays (fields only when ``with_fields``)."""
+    """Per-ray results of tracing: (H, W) arrays, plus where each primitive won pixels."""
 
     t: np.ndarray  # projective depth Z of the hit, m (inf: nothing hit)
     sid: np.ndarray  # uint8 surface id (0: sky)
-    u: np.ndarray | None = None  # level-0 texel coordinates, wrapped to [0, S)
-    v: np.ndarray | None = None
-    lod: np.ndarray | None = None  # mip level (float)
-    shade: np.ndarray | None = None  # Lambertian irradiance factor
+    # per row strip of _STRIP rows: (prim, rows, cols) windows in which ``prim`` won pixels
+    strips: list[list[tuple[Prim, slice, slice]]] = field(default_factory=list)
 
 
 def _wrap(x: np.ndarray) -> np.ndarray:
@@ -855,77 +922,86 @@ def _wrap(x: np.ndarray) -> np.ndarray:
 
 
 def _lod(texels_per_pixel: np.ndarray) -> np.ndarray:
-    return np.clip(np.log2(np.maximum(texels_per_pixel, 1.0)), 0.0, _LOD_MAX)
+    """Mip level of a footprint (in place)."""
+    x = np.maximum(texels_per_pixel, 1.0, out=texels_per_pixel)
+    np.log2(x, out=x)
+    return np.clip(x, 0.0, _LOD_MAX, out=x)
 
 
-def _trace_environment(scene: Scene, rays: Rays, g: GBuffer, focal: float, sl: slice) -> None:
+def _environment(scene: Scene, rays: Rays, sl: slice, focal: float | None = None):
     """Ground plane (outdoor) or room (indoor) for the rows ``sl``: every ray hits or is sky.
 
-    Dense but separable: ``dx`` is per column, ``dy``/``dz`` per row.
+    Returns ``t`` ((rows, 1) or (rows, W)), ``sid`` (rows, W) uint8 and, when ``focal`` is
+    given, the fields ``(u, v, lod, shade)`` (rows, W) (zero on the sky), else None. Dense but
+    separable: ``dx`` is per column, ``dy``/``dz`` per row.
     """
     h = scene.camera.height
     dx, dy, dz = rays.dx, rays.dy[sl], rays.dz[sl]
     dtype = dx.dtype
-    fields = g.u is not None
+    shape = (dy.shape[0], dx.shape[1])
     k = _TEX / _GROUND_EXTENT
     if scene.room is None:
         with np.errstate(divide="ignore"):
-            t = np.where(dy < 0, -h / dy, np.inf).astype(dtype)  # (h, 1)
-        g.t[sl] = t
+            t = np.where(dy < 0, -h / dy, np.inf).astype(dtype)  # (rows, 1)
+        sid = np.zeros(shape, np.uint8)
         below = dy[:, 0] < 0
-        if not below.any():
-            return
-        sub = slice(sl.start + int(np.argmax(below)), sl.stop)  # ground rows are at the bottom
-        t = t[sub.start - sl.start :]
-        dy, dz = rays.dy[sub], rays.dz[sub]
+        g0 = int(np.argmax(below)) if below.any() else shape[0]  # ground rows at the bottom
+        fields = None
+        if focal is not None:
+            fields = tuple(np.empty(shape, dtype) for _ in range(4))
+            for f in fields:
+                f[:g0] = 0
+        if g0 == shape[0]:
+            return t, sid, fields
+        tg, dzg = t[g0:], dz[g0:]
         c, s = math.cos(scene.road_yaw), math.sin(scene.road_yaw)
         # ground point (x, z) = (dx t, dz t); texel coordinates across / along the road
-        across = (dx * (c * k)) * t
-        across -= (dz * t) * (s * k)
+        across = (dx * (c * k)) * tg
+        across -= (dzg * tg) * (s * k)
+        if fields is not None:
+            return t, sid, _ground_fields(scene, rays, sl, g0, tg, across, focal, fields)
         dist = np.abs(across - scene.road_centre * k)
         walk = dist < (scene.road_half + scene.walk_width) * k
         road = dist < scene.road_half * k
-        sid = walk.view(np.uint8) + road.view(np.uint8)
-        sid += np.uint8(1)  # 1 lawn, 2 walk, 3 road
-        g.sid[sub] = sid
-        if not fields:
-            return
-        across += scene.ground_offset[0]
-        g.u[sub] = _wrap(across)
-        along = (dx * (s * k)) * t
-        along += (dz * t) * (c * k) + scene.ground_offset[1]
-        g.v[sub] = _wrap(along)
-        # footprint on the ground: Euclidean distance / (f cos) = norm2 * h / (f dy^2)
-        lod = rays.log2_norm2[sub] + np.log2(h * k / focal / (dy * dy)).astype(dtype)
-        g.lod[sub] = np.clip(lod, 0.0, _LOD_MAX, out=lod)
-        g.shade[sub] = scene.light.shade(0.0, 1.0, 0.0)
-        return
+        sg = sid[g0:]
+        np.add(walk.view(np.uint8), road.view(np.uint8), out=sg)
+        sg += np.uint8(1)  # 1 lawn, 2 walk, 3 road
+        return t, sid, None
 
     xl, xr, ceil, depth = scene.room
     with np.errstate(divide="ignore"):
         tx = np.where(dx > 0, xr / dx, xl / dx)  # (1, W)
-        ty = np.where(dy > 0, (ceil - h) / dy, -h / dy)  # (h, 1)
+        ty = np.where(dy > 0, (ceil - h) / dy, -h / dy)  # (rows, 1)
         tz = np.where(dz > 0, depth / dz, -0.5 / dz)
     tx = np.where(np.isfinite(tx) & (tx > 0), tx, np.inf).astype(dtype)
+    fc = ty < tz  # (rows, 1) floor or ceiling (else back or front wall) unless a side wall
     tyz = np.minimum(ty, tz).astype(dtype)
-    side = tx < tyz  # (h, W) a side wall is nearer than floor/ceiling/back
-    t = np.where(side, tx, tyz)
-    g.t[sl] = t
+    side = tx < tyz  # (rows, W) a side wall is nearer than floor/ceiling/back
+    t = np.minimum(tx, tyz)
     sid_x = np.where(dx > 0, 4, 3).astype(np.uint8)
-    sid_yz = np.where(ty < tz, np.where(dy > 0, 2, 1), np.where(dz > 0, 5, 6)).astype(np.uint8)
+    sid_yz = np.where(fc, np.where(dy > 0, 2, 1), np.where(dz > 0, 5, 6)).astype(np.uint8)
     sid = np.where(side, sid_x, sid_yz)
-    g.sid[sl] = sid
-    if not fields:
-        return
-    px = dx * t
-    py = h + dy * t
-    pz = dz * t
-    floorceil = (ty < tz) & ~side
-    g.u[sl] = _wrap(np.where(side, pz, px) * k + scene.ground_offset[0])
-    g.v[sl] = _wrap(np.where(floorceil, pz, py) * k + scene.ground_offset[1])
-    # |n . d| per face: side walls |dx|, floor/ceiling |dy|, back/front |dz|
-    ndot = np.where(side, np.abs(dx), np.where(floorceil, np.abs(dy), np.abs(dz)))
-    g.lod[sl] = _lod(t * rays.norm2[sl] * (k / focal) / np.maximum(ndot, 1e-3))
+    if focal is None:
+        return t, sid, None
+    # Separable: on a side wall everything depends on the column (t = tx), elsewhere on the
+    # row (t = tyz), except the texel coordinate running across the image.
+    u = np.where(side, dz * tx, dx * tyz)
+    u *= k
+    u += scene.ground_offset[0]
+    v_row = np.where(fc, dz * tyz, h + dy * tyz)
+    v = np.where(side, h + dy * tx, v_row)
+    v *= k
+    v += scene.ground_offset[1]
+    u, v = _wrap(u), _wrap(v)
+    # footprint in texels t |d|^2 k / (f |n . d|): side walls |dx|, floor/ceiling |dy|,
+    # back/front |dz|; in log2, per column or per row plus log2 |d|^2
+    with np.errstate(divide="ignore"):
+        l_col = np.log2(tx * (k / focal) / np.maximum(np.abs(dx), 1e-3)).astype(dtype)
+        n_row = np.where(fc, np.abs(dy), np.abs(dz))
+        l_row = np.log2(tyz * (k / focal) / np.maximum(n_row, 1e-3)).astype(dtype)
+    lod = np.where(side, l_col, l_row)
+    lod += rays.log2_norm2[sl]
+    np.clip(lod, 0.0, _LOD_MAX, out=lod)
     lt = scene.light
     shades = np.array(
         [
@@ -939,72 +1015,143 @@ def _trace_environment(scene: Scene, rays: Rays, g: GBuffer, focal: float, sl: s
         ],
         dtype,
     )
-    g.shade[sl] = shades[sid]
+    shade = np.where(side, shades[sid_x], shades[sid_yz])
+    return t, sid, (u, v, lod, shade)
+
+
+def _ground_fields(scene, rays, sl, g0, t, across, focal, fields):
+    """Fill ``fields`` (u, v, lod, shade) for the ground rows ``g0:`` of the strip ``sl``."""
+    h = scene.camera.height
+    k = _TEX / _GROUND_EXTENT
+    dx, dy, dz = rays.dx, rays.dy[sl][g0:], rays.dz[sl][g0:]
+    c, s = math.cos(scene.road_yaw), math.sin(scene.road_yaw)
+    u, v, lod, shade = fields
+    across += scene.ground_offset[0]
+    u[g0:] = _wrap(across)
+    along = (dx * (s * k)) * t
+    along += (dz * t) * (c * k) + scene.ground_offset[1]
+    v[g0:] = _wrap(along)
+    # footprint on the ground: Euclidean distance / (f cos) = norm2 * h / (f dy^2)
+    np.add(
+        rays.log2_norm2[sl][g0:],
+        np.log2(h * k / focal / (dy * dy)).astype(dx.dtype),
+        out=lod[g0:],
+    )
+    np.clip(lod[g0:], 0.0, _LOD_MAX, out=lod[g0:])
+    shade[g0:] = scene.light.shade(0.0, 1.0, 0.0)
+    return fields
 
 
 def trace(scene: Scene, rays: Rays, with_fields: bool) -> GBuffer:
-    """Intersect every ray of ``rays`` with the scene; return the G-buffer ((H, W) arrays)."""
+    """Intersect every ray of ``rays`` with the scene; return the G-buffer ((H, W) arrays).
+
+    Visibility only (depth and surface id); with ``with_fields`` the windows where each
+    primitive won pixels are kept for :func:`surface_fields`.
+    """
     shape = (rays.ys.size, rays.xs.size)
     dtype = rays.dx.dtype
     g = GBuffer(np.empty(shape, dtype), np.zeros(shape, np.uint8))
-    if with_fields:
-        g.u, g.v = np.zeros(shape, dtype), np.zeros(shape, dtype)
-        g.lod, g.shade = np.zeros(shape, dtype), np.zeros(shape, dtype)
-    fx, fy, _, _ = scene.camera.intrinsics
-    focal = 0.5 * (fx + fy)
+    g.strips = [[] for _ in range(0, shape[0], _STRIP)]
     for r0 in range(0, shape[0], _STRIP):
-        _trace_environment(scene, rays, g, focal, slice(r0, min(r0 + _STRIP, shape[0])))
+        sl = slice(r0, min(r0 + _STRIP, shape[0]))
+        t, sid, _ = _environment(scene, rays, sl)
+        g.t[sl] = t
+        g.sid[sl] = sid
     cam = scene.camera
+    h = cam.height
     for prim in scene.prims:
         pix, zmin = cam.project(prim.corners())
         if pix is None:  # reaches behind the camera: no useful bounding box
             r0, r1, c0, c1 = 0, shape[0], 0, shape[1]
         else:
-            r0, r1 = rays.index_range(pix[:, 1].min() - 1, pix[:, 1].max() + 1, 0)
-            c0, c1 = rays.index_range(pix[:, 0].min() - 1, pix[:, 0].max() + 1, 1)
-        # row strips keep the temporaries of large objects in cache
-        for s0 in range(r0, r1, _STRIP):
-            box = (slice(s0, min(s0 + _STRIP, r1)), slice(c0, c1))
+            x0, x1 = pix[:, 0].min(), pix[:, 0].max()
+            y0, y1 = pix[:, 1].min(), pix[:, 1].max()
+            exact = prim.screen_bounds(cam) if isinstance(prim, Ellipsoid) else None
+            if exact is not None:  # tighter than the projected bounding box corners
+                x0, x1 = max(x0, exact[0]), min(x1, exact[1])
+                y0, y1 = max(y0, exact[2]), min(y1, exact[3])
+            r0, r1 = rays.index_range(y0 - 1, y1 + 1, 0)
+            c0, c1 = rays.index_range(x0 - 1, x1 + 1, 1)
+        if r0 >= r1 or c0 >= c1:
+            continue
+        cs = slice(c0, c1)
+        dx = rays.dx[:, cs]
+        sid = np.uint8(prim.sid)
+        # row strips (aligned with the compose strips) keep the temporaries in cache
+        for s0 in range(r0 - r0 % _STRIP, r1, _STRIP):
+            rs = slice(max(s0, r0), min(s0 + _STRIP, r1))
+            gt = g.t[rs, cs]
             # skip strips where everything already drawn is nearer than the whole object
-            if c0 < c1 and g.t[box].max() >= zmin:
-                _draw(scene, prim, rays, g, box, focal)
+            if gt.max() < zmin:
+                continue
+            t = prim.hit(h, dx, rays.dy[rs], rays.dz[rs])
+            win = t < gt
+            cols = np.flatnonzero(win.any(axis=0))
+            if cols.size == 0:
+                continue
+            np.copyto(gt, t, where=win)
+            np.copyto(g.sid[rs, cs], sid, where=win)
+            if with_fields:
+                rows = np.flatnonzero(win.any(axis=1))
+                g.strips[s0 // _STRIP].append(
+                    (
+                        prim,
+                        slice(rs.start + int(rows[0]), rs.start + int(rows[-1]) + 1),
+                        slice(c0 + int(cols[0]), c0 + int(cols[-1]) + 1),
+                    )
+                )
     return g
 
 
-def _draw(scene: Scene, prim: Prim, rays: Rays, g: GBuffer, box: tuple[slice, slice], focal: float):
-    """Z-buffer ``prim`` into ``g`` over the rays ``box`` = (rows, cols); write its fields."""
-    rs, cs = box
+def surface_fields(scene: Scene, rays: Rays, g: GBuffer, r0: int, focal: float):
+    """Texel coordinates, mip level and shading of the visible surfaces in one row strip.
+
+    Returns ``(u, v, lod, shade)``, each (rows, W) for rows ``r0 : r0 + _STRIP``.
+    """
+    r1 = min(r0 + _STRIP, g.t.shape[0])
+    _, _, (u, v, lod, shade) = _environment(scene, rays, slice(r0, r1), focal)
     h = scene.camera.height
-    dx, dy, dz = rays.dx[:, cs], rays.dy[rs], rays.dz[rs]
-    t, aux = prim.hit(h, dx, dy, dz)
-    idx = np.flatnonzero(t < g.t[box])  # winners, flat in the box
-    if idx.size == 0:
-        return
-    # One integer index into the full (contiguous) buffers beats repeated boolean masks.
-    bw = t.shape[1]
-    ri, ci = np.divmod(idx, bw)
-    flat = (ri + rs.start) * g.t.shape[1] + (ci + cs.start)
-    tw = t.reshape(-1)[idx]
-    g.t.reshape(-1)[flat] = tw
-    g.sid.reshape(-1)[flat] = prim.sid
-    if g.u is None:
-        return
-    wdx, wdy, wdz = dx[0, ci], dy[ri, 0], dz[ri, 0]
-    px, py, pz = wdx * tw, h + wdy * tw, wdz * tw
-    if aux is not None:
-        aux = (aux[0].reshape(-1)[idx], aux[1].reshape(-1)[idx], tw)
-    u, v, nx, ny, nz = prim.surface(px, py, pz, aux)
-    k = _TEX / _EXTENT[_MAT[prim.material]]
-    u *= k
-    u += prim.offset[0]
-    v = v * k + prim.offset[1]
-    g.u.reshape(-1)[flat] = _wrap(u)
-    g.v.reshape(-1)[flat] = _wrap(v)
-    # footprint in texels: distance / (f |cos|) with distance = t |d|, cos = n.d / |d|
-    ndot = np.abs(nx * wdx + ny * wdy + nz * wdz)
-    n2 = rays.norm2.reshape(-1)[flat]
-    g.lod.reshape(-1)[flat] = _lod(tw * n2 * (k / focal) / np.maximum(ndot, 1e-3 * np.sqrt(n2)))
-    g.shade.reshape(-1)[flat] = scene.light.shade(nx, ny, nz)
+    light = scene.light
+    for prim, rs, cs in g.strips[r0 // _STRIP]:
+        mask = g.sid[rs, cs] == prim.sid
+        if not mask.any():  # overwritten by a nearer primitive
+            continue
+        tw = g.t[rs, cs]  # other surfaces' depth (or inf) off the mask: masked out below
+        dx, dy, dz = rays.dx[:, cs], rays.dy[rs], rays.dz[rs]
+        k = float(_TEX / _EXTENT[_MAT[prim.material]])
+        with np.errstate(invalid="ignore", over="ignore"):
+            py = dy * tw
+            py += h
+            pu, pv, nx, ny, nz = prim.surface(dx * tw, py, dz * tw)
+            pu *= k
+            pu += prim.offset[0]
+            pv = pv * k
+            pv += prim.offset[1]
+            # footprint in texels: distance / (f |cos|), distance = t |d|, cos = n.d / |d|
+            ndot = nx * dx
+            ndot += ny * dy
+            ndot += nz * dz
+            np.abs(ndot, out=ndot)
+            n2 = rays.norm2[rs, cs]
+            np.maximum(ndot, 1e-3 * np.sqrt(n2), out=ndot)
+            tex = tw * n2
+            tex *= k / focal
+            tex /= ndot
+            loc = (slice(rs.start - r0, rs.stop - r0), cs)
+            _put(u[loc], _wrap(pu), mask)
+            _put(v[loc], _wrap(pv), mask)
+            _put(lod[loc], _lod(tex), mask)
+            _put(shade[loc], light.shade(nx, ny, nz), mask)
+    return u, v, lod, shade
+
+
+def _put(dst: np.ndarray, src: np.ndarray, mask: np.ndarray) -> None:
+    """``dst[mask] = src[mask]`` in place (``cv2.copyTo`` writes into strided views in place
+    and is several times faster than ``np.copyto(where=)``; it needs matching arrays)."""
+    if src.dtype == dst.dtype and src.shape == dst.shape:
+        cv2.copyTo(src, mask.view(np.uint8), dst)
+    else:
+        np.copyto(dst, src, where=mask)
 
 
 @lru_cache(maxsize=2)
@@ -1037,24 +1184,27 @@ def compose(scene: Scene, rays: Rays, g: GBuffer) -> np.ndarray:
     off = scene.noise_offset
     beta = np.float32(-scene.beta)
     sigma = float(scene.noise_sigma * 255.0)
-    norm = np.sqrt(rays.norm2)
+    norm = rays.norm
     # sky: brighter towards the horizon, darker overhead (elevation of the ray)
     elev = rays.dy[:, 0] / np.sqrt(rays.dy[:, 0] ** 2 + rays.dz[:, 0] ** 2)
     sky_gain = (1.04 - 0.18 * np.clip(elev, 0, 1)).astype(np.float32)[:, None]
     c0 = np.float32(2 * _TEX + _PAD - 0.5)
     c1 = np.float32(2 * _TEX + 3 * _PAD - 0.5)
+    fx, fy, _, _ = scene.camera.intrinsics
+    focal = 0.5 * (fx + fy)
     out = np.empty((h, w, 3), np.uint8)
     for r0 in range(0, h, _STRIP):
         r1 = min(r0 + _STRIP, h)
+        u, v, lod, shade = surface_fields(scene, rays, g, r0, focal)
         sid = g.sid[r0:r1]
         th = np.exp(g.t[r0:r1] * norm[r0:r1] * beta)  # Koschmieder transmission
         # trilinear mip-mapped texture lookup
-        lod = g.lod[r0:r1]
         l0 = np.floor(lod)
         frac = lod - l0
         s0 = np.exp2(-l0)
-        su = s0 * (g.u[r0:r1] - 2 * _TEX)
-        sv = s0 * g.v[r0:r1]
+        u -= 2 * _TEX
+        su = u * s0
+        sv = v * s0
         base = l0 * np.float32(2 * _PAD)
         yb = cv2.LUT(sid, yoff)
         t0 = cv2.remap(atlas, su + (base + c0), sv + yb, cv2.INTER_LINEAR)
@@ -1064,7 +1214,7 @@ def compose(scene: Scene, rays: Rays, g: GBuffer) -> np.ndarray:
         t1 -= t0
         t1 *= frac
         t1 += t0
-        wgt = t1 * g.shade[r0:r1]
+        wgt = t1 * shade
         wgt *= th
         q = 1 - th
         np.copyto(q, sky_gain[r0:r1], where=sid == 0)
@@ -1096,7 +1246,7 @@ def position_grid(scene: Scene, grid_shape: tuple[int, int]) -> np.ndarray:
     """
     rays = make_rays(scene.camera, grid_shape, "float64")
     g = trace(scene, rays, with_fields=False)
-    norm = np.sqrt(rays.norm2)
+    norm = rays.norm
     d = g.t * norm
     far = ~(d <= MAX_DEPTH)
     d = np.where(far, NO_RETURN_DEPTH, d)
