@@ -13,7 +13,7 @@ RUNS_DIR ?= reports/runs/replicate
 BENCH_DIR := reports/benchmarks
 
 .DEFAULT_GOAL := help
-.PHONY: help setup test lint format replicate synthetic sweep bench bench-short bench-compare report check baseline clean
+.PHONY: help setup test lint format replicate synthetic data sweep bench bench-short bench-report bench-compare report check baseline clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -69,8 +69,14 @@ bench: $(STAMP) ## run the benchmarks, JSON into reports/benchmarks/
 bench-short: $(STAMP) ## the benchmarks in a short mode (CI): few rounds, JSON into reports/benchmarks/
 	@mkdir -p $(BENCH_DIR)
 	$(PY) -m pytest tests/benchmarks -q -o addopts="" -p no:cacheprovider --benchmark-only \
-	  --benchmark-json=$(BENCH_DIR)/benchmarks.json --benchmark-min-rounds=1 \
+	  --benchmark-json=$(BENCH_DIR)/benchmarks-short.json --benchmark-min-rounds=1 \
 	  --benchmark-max-time=0.5 --benchmark-warmup=off
+
+bench-report: $(STAMP) ## only the timings the report shows (one depth map per variant, JPEG decode)
+	@mkdir -p $(BENCH_DIR)
+	$(PY) -m pytest tests/benchmarks -q -o addopts="" -p no:cacheprovider --benchmark-only \
+	  -k "depth_map or jpeg_decode or bench_cue or bench_union" \
+	  --benchmark-json=$(BENCH_DIR)/benchmarks.json --benchmark-min-rounds=5
 
 BENCH_BASE ?=
 bench-compare: $(STAMP) ## compare with the last `make bench` run (or BENCH_BASE=NNNN); fails on +25% median
@@ -81,7 +87,7 @@ bench-compare: $(STAMP) ## compare with the last `make bench` run (or BENCH_BASE
 report: $(STAMP) ## build reports/REPORT.md from RUNS_DIR and the benchmark JSON
 	$(PY) -m replication report --runs $(RUNS_DIR) --out reports/REPORT.md --benchmarks $(BENCH_DIR)/benchmarks.json
 
-BENCH_TARGET ?= bench
+BENCH_TARGET ?= bench-report
 replicate: $(STAMP) ## set up, build the data (DATA=DIR for a real Make3D folder), sweep, benchmark, report
 	@start=$$(date +%s); \
 	$(MAKE) --no-print-directory sweep && $(MAKE) --no-print-directory $(BENCH_TARGET) && \

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -126,7 +127,7 @@ def ensure_cached(
     if progress and todo:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(todo), desc="features", unit="img")
+        bar = tqdm(total=len(todo), desc="features", unit="img", disable=not sys.stderr.isatty())
     try:
         if n_workers == 1 or len(todo) <= 1:
             for s, p in todo:
