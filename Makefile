@@ -66,7 +66,7 @@ bench: $(STAMP) ## run the benchmarks, JSON into reports/benchmarks/
 	  --benchmark-json=$(BENCH_DIR)/benchmarks.json --benchmark-min-rounds=5 \
 	  --benchmark-storage=file://$(BENCH_DIR)/storage --benchmark-autosave
 
-bench-short: $(STAMP) ## the benchmarks in a short mode (CI): few rounds, JSON into reports/benchmarks/
+bench-short: $(STAMP) ## every benchmark in a short mode (CI): few rounds, reports/benchmarks/benchmarks-short.json
 	@mkdir -p $(BENCH_DIR)
 	$(PY) -m pytest tests/benchmarks -q -o addopts="" -p no:cacheprovider --benchmark-only \
 	  --benchmark-json=$(BENCH_DIR)/benchmarks-short.json --benchmark-min-rounds=1 \
