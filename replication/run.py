@@ -107,7 +107,8 @@ def check_overrides(argv: list[str]) -> None:
                 cfg = compose(config_name="config", overrides=combo)
                 plain = OmegaConf.to_container(cfg, resolve=True)
             except (HydraException, OmegaConfBaseException) as exc:
-                msg = " ".join(str(exc).split())
+                # Hydra appends its search path; the first sentences say what is wrong
+                msg = " ".join(str(exc).split("Config search path")[0].split())
                 raise ConfigError(f"bad override ({' '.join(combo)}): {msg}") from None
             validate_config(plain)
 

@@ -470,7 +470,7 @@ def open_dataset(
     good = [r for r in scan.records if r.ok]
     if bad and (on_bad == "raise" or not good):
         lines = "\n".join(f"  {b.path}: {b.reason}" for b in bad)
-        hint = " (pass on_bad='skip' to leave them out)" if on_bad == "raise" and good else ""
+        hint = " (dataset.on_bad=skip leaves them out)" if on_bad == "raise" and good else ""
         head = f"{scan.root}: {len(bad)} problem(s) in the data set{hint}"
         if not good:
             head = f"{scan.root}: no valid image/depth pair; {len(bad)} problem(s)"
