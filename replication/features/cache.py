@@ -57,6 +57,32 @@ def _read(path: Path, shape: tuple[int, ...]) -> np.ndarray | None:
     return arr
 
 
+def _is_complete(path: Path, shape: tuple[int, ...]) -> bool:
+    """Whether ``path`` holds a whole float32 array of ``shape``, from its header and size only.
+
+    Checking entries this way (instead of loading them) keeps a warm-cache run to one read.
+    """
+    try:
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            read_header = (
+                np.lib.format.read_array_header_1_0
+                if version == (1, 0)
+                else np.lib.format.read_array_header_2_0
+            )
+            hshape, fortran, dtype = read_header(f)
+            offset = f.tell()
+        size = path.stat().st_size
+    except (OSError, ValueError, EOFError):
+        return False
+    return (
+        tuple(hshape) == tuple(shape)
+        and dtype == np.float32
+        and not fortran
+        and size == offset + int(np.prod(shape)) * 4
+    )
+
+
 def _write_atomic(path: Path, arr: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem[:16]}-", suffix=".tmp", dir=path.parent)
@@ -121,7 +147,7 @@ def ensure_cached(
         cache_path(cache_dir, entry_key(p, dataset.grid_shape, settings))
         for p in _image_paths(dataset, stems)
     ]
-    todo = [(s, p) for s, p in zip(stems, paths, strict=True) if _read(p, shape) is None]
+    todo = [(s, p) for s, p in zip(stems, paths, strict=True) if not _is_complete(p, shape)]
     n_workers = max(1, int(workers or os.cpu_count() or 1))
     bar = None
     if progress and todo:
