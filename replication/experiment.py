@@ -39,13 +39,10 @@ GRAM_VERSION = "1"
 
 def _plain(cfg: Any) -> dict:
     """A DictConfig or mapping as plain nested dicts/lists (resolving interpolations)."""
-    try:
-        from omegaconf import DictConfig, OmegaConf
+    from omegaconf import DictConfig, OmegaConf
 
-        if isinstance(cfg, DictConfig):
-            return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
     return json.loads(json.dumps(cfg))
 
 
@@ -176,6 +173,8 @@ def gram_key(fingerprint: str, train: tuple[str, ...], settings_key: str, target
 def training_statistics(
     dataset,
     train: tuple[str, ...],
+    y_all: np.ndarray,
+    valid: np.ndarray,
     settings,
     target: str,
     cache_dir: Path,
@@ -186,7 +185,8 @@ def training_statistics(
 ) -> RowStatistics:
     """Per-row normal equations over the training images.
 
-    ``base_index`` None means the union of all banks (shared by every variant, cached on disk
+    ``y_all`` (N, R, C) float64 targets and ``valid`` (N, R, C) bool come from the caller, which
+    has the training depths already. ``base_index`` None means the union of all banks (shared by every variant, cached on disk
     per split); otherwise only those base energies (not cached).
     """
     from replication.features.cache import load_energies
@@ -196,9 +196,6 @@ def training_statistics(
             energies = load_energies(
                 dataset, list(train), settings, cache_dir / "features", workers, progress
             )
-            depth, valid = load_depths(dataset, train)
-        y_all = np.zeros(depth.shape)
-        y_all[valid] = target_transform(depth[valid].astype(np.float64), target)
         bar = _bar(progress)
         with timer("gram"):
             return energy_row_statistics(
@@ -227,11 +224,6 @@ def training_statistics(
         return stats
 
 
-def _depth_range(dataset, stems) -> tuple[float, float]:
-    depth, valid = load_depths(dataset, stems)
-    return float(depth[valid].min()), float(depth[valid].max())
-
-
 def predict_grids(
     model: RowModels,
     energies: np.ndarray | None,
@@ -241,14 +233,8 @@ def predict_grids(
     scales: tuple[int, ...] = (1, 3, 9),
 ) -> np.ndarray:
     """Depth grids (N, R, C) float32 metres from union base energies (N, S, R, C, 36) or none."""
-    r_count, c_count = grid
-    out = np.empty((n, r_count, c_count), np.float32)
     if model.n_features == 0:
-        for r in range(r_count):
-            out[:, r, :] = model.predict_row(r, np.zeros((n * c_count, 0), np.float32)).reshape(
-                n, c_count
-            )
-        return out
+        return model.predict_bias(n, grid[1])
     return model.predict_energies(energies, scales, base_index)
 
 
@@ -316,28 +302,34 @@ def run_experiment(cfg: Mapping | Any, out_dir: Path) -> dict:
     cue_base = bank_base_index(cue.banks)
 
     # fit
+    with timer("data"):
+        depth, valid = load_depths(dataset, split.train)
+    y = np.zeros(depth.shape)
+    y[valid] = target_transform(depth[valid].astype(np.float64), target)
     if n_features == 0:
-        with timer("data"):
-            depth, valid = load_depths(dataset, split.train)
-        y = np.zeros(depth.shape)
-        y[valid] = target_transform(depth[valid].astype(np.float64), target)
         stats = row_statistics(
             lambda r: (np.zeros((int(valid[:, r].sum()), 0), np.float32), y[:, r][valid[:, r]]),
             depth.shape[1],
         )
         index = None
-    elif m_cfg.get("share_gram", True):
-        stats = training_statistics(
-            dataset, split.train, settings, target, cache_dir, None, workers, progress, timer
-        )
-        index = feature_index(cue.banks)
     else:
+        shared = m_cfg.get("share_gram", True)
         stats = training_statistics(
-            dataset, split.train, settings, target, cache_dir, cue_base, workers, progress, timer
+            dataset,
+            split.train,
+            y,
+            valid,
+            settings,
+            target,
+            cache_dir,
+            None if shared else cue_base,
+            workers,
+            progress,
+            timer,
         )
-        index = None
+        index = feature_index(cue.banks) if shared else None
     with timer("solve"):
-        lo, hi = _depth_range(dataset, split.train)
+        lo, hi = float(depth[valid].min()), float(depth[valid].max())
         meta = {
             "cue": cue.name,
             "banks": list(cue.banks),

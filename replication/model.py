@@ -327,11 +327,20 @@ class RowModels:
         # accurate to ~1e-6 of ln depth without a float64 copy of the design
         w = (self.theta[r] / self.scale[r]).astype(np.float32)
         y = (x - self.mean[r].astype(np.float32)) @ w + self.bias[r]
-        lo, hi = self.meta.get("depth_range", (None, None))
+        return self._to_depth(y)
+
+    def _to_depth(self, y: np.ndarray) -> np.ndarray:
+        """Regression target -> depth in metres, clipped to the training range if recorded."""
         d = inverse_target(y, self.meta.get("target", "log"))
-        if lo is not None:
-            d = np.clip(d, lo, hi)
-        return d
+        lo, hi = self.meta.get("depth_range", (None, None))
+        return d if lo is None else np.clip(d, lo, hi)
+
+    def predict_bias(self, n_images: int, n_cols: int) -> np.ndarray:
+        """Depth grids (N, R, C) float32 metres of a bias-only model (no features)."""
+        if self.n_features:
+            raise ModelError(f"model has {self.n_features} features: it needs energies")
+        y = np.broadcast_to(self.bias[None, :, None], (n_images, self.n_rows, n_cols))
+        return self._to_depth(y).astype(np.float32)
 
     def predict_energies(
         self,
@@ -391,11 +400,7 @@ class RowModels:
                     acc += e[:, si, min(r + s, n_r - 1)] @ w[5 * si + 4]
                 acc += np.einsum("nqcb,qb->nc", col_means, w[5 * n_s :])
                 y[i : i + step, r] = acc
-        d = inverse_target(y, self.meta.get("target", "log"))
-        lo, hi = self.meta.get("depth_range", (None, None))
-        if lo is not None:
-            d = np.clip(d, lo, hi)
-        return d.astype(np.float32)
+        return self._to_depth(y).astype(np.float32)
 
     def save(self, path: Path) -> Path:
         """Write one ``.npz`` with arrays and JSON metadata, atomically."""

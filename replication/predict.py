@@ -38,11 +38,8 @@ def predict_depth(image: np.ndarray, model: RowModels) -> np.ndarray:
     model.check_layout(feature_names(banks, settings))
     if image.shape[:2] != (h, w):
         image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
-    out = np.empty((r_count, c_count), np.float32)
     if not banks:
-        for r in range(r_count):
-            out[r] = model.predict_row(r, np.zeros((c_count, 0), np.float32))
-        return out
+        return model.predict_bias(1, c_count)[0]
     energies = base_energies(image, (r_count, c_count), banks, settings)[None]
     return model.predict_energies(energies, settings.scales)[0]
 
