@@ -83,12 +83,16 @@ help: ## list the targets
 # lock with the standard library alone), then installs the lock exactly (sync: removes what the
 # lock does not hold). The package itself is built without build isolation, from the locked
 # setuptools, so the first sync installs everything but the package, the second the package.
+# Bytecode is compiled at install (uv does not by default): with PYTHONDONTWRITEBYTECODE set, as
+# on CI machines, every process would otherwise compile scipy, pandas and matplotlib again (4 s
+# of scipy.stats alone, in each test worker, Hydra job and benchmark process).
 $(STAMP): $(LOCK) pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	@$(PY) -m replication.environment --uv-requirement > $(VENV)/uv-requirement.txt
 	$(PY) -m pip install -q --disable-pip-version-check --require-hashes --no-deps -r $(VENV)/uv-requirement.txt
-	$(UV) sync -q --locked --no-install-project
-	$(UV) sync -q --locked
+	$(UV) sync -q --locked --compile-bytecode --no-install-project
+	$(UV) sync -q --locked --compile-bytecode
+	@$(PY) -m compileall -q -j 0 replication tests > /dev/null
 	@touch $(STAMP)
 
 setup: ## create .venv, or bring it back to uv.lock (uv sync --locked: every file hash-checked); package editable
@@ -103,7 +107,9 @@ lock: $(SETUP) ## re-resolve uv.lock from pyproject.toml (uv lock; UPGRADE=1: ne
 # marked slow (whole make jobs, Hydra sweeps in subprocesses, a wheel install); `make test-slow`
 # runs those, and CI runs both
 TEST_WORKERS ?= auto
-PYTEST := $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+# PYTHONDONTWRITEBYTECODE (set on some machines) would make pytest rewrite the asserts of every
+# test module again in every worker of every run: its cache is allowed here (in __pycache__)
+PYTEST := PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 test: $(SETUP) ## run the tests but the slow end-to-end ones (pytest's "no tests collected", exit 5, is a failure)
 	@$(PYTEST) -m "not slow"; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: no tests were collected" >&2; fi; exit $$rc
@@ -172,10 +178,10 @@ bench-short: $(SETUP) ## every benchmark in a short mode (CI): few rounds, repor
 	  --benchmark-json=$(BENCH_DIR)/benchmarks-short.json --benchmark-min-rounds=1 \
 	  --benchmark-max-time=0.5 --benchmark-warmup=off
 
-bench-report: $(SETUP) ## only the timings the report shows (one depth map per variant, JPEG decode)
+bench-report: $(SETUP) ## only the timings the report shows (every variant's depth map in interleaved rounds, JPEG decode, union features)
 	@mkdir -p $(BENCH_DIR)
 	$(PY) -m pytest tests/benchmarks -q -o addopts="" -p no:cacheprovider --benchmark-only \
-	  -k "depth_map or jpeg_decode or bench_cue or bench_union" \
+	  -k "timing_interleaved or jpeg_decode or bench_union" \
 	  --benchmark-json=$(BENCH_DIR)/benchmarks.json --benchmark-min-rounds=5
 
 bench-study: $(SETUP) ## the 30-run sweep vs one run, features cached, Grams cold (after `make prepare`); reports/benchmarks/study.json

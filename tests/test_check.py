@@ -29,6 +29,9 @@ def clean(tmp_path_factory):
     return check.measure(tmp_path_factory.mktemp("clean"), cues=CUES)
 
 
+# the gate end to end (the two-variant study it measures takes seconds): `make test-slow`, and
+# CI's `make check` runs the gate itself
+@pytest.mark.slow
 def test_unchanged_pipeline_matches_the_committed_baseline(clean):
     baseline = json.loads(BASELINE.read_text())["values"]
     sub = {k: v for k, v in baseline.items() if k.split("/")[0] in CUES}
@@ -36,6 +39,7 @@ def test_unchanged_pipeline_matches_the_committed_baseline(clean):
     assert check.compare(clean, sub) == []
 
 
+@pytest.mark.slow
 def test_a_perturbed_feature_fails_the_gate(clean, tmp_path, monkeypatch, capsys):
     """Drop the 4 column blocks (zero them) in the context assembly: the gate must see it."""
     import replication.features.context as context
@@ -48,6 +52,7 @@ def test_a_perturbed_feature_fails_the_gate(clean, tmp_path, monkeypatch, capsys
     assert any(row[0] == "haze/all/rms_ln" for row in moved)
 
 
+@pytest.mark.slow
 def test_main_prints_what_moved_and_exits_1(clean, tmp_path, monkeypatch, capsys):
     doc = {"values": dict(clean)}
     doc["values"]["haze/all/rms_ln"] *= 1.01

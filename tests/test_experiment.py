@@ -136,6 +136,8 @@ def _app(*args, cwd=REPO):
     )
 
 
+# the Hydra app in its own process (a Python start and a compose each): `make test-slow`
+@pytest.mark.slow
 def test_hydra_app_end_to_end(small_synthetic, tmp_path):
     out = tmp_path / "run"
     res = _app(
@@ -174,6 +176,7 @@ def test_hydra_sweep_with_joblib(small_synthetic, tmp_path):
     assert all(len(n.rsplit("_", 1)[1]) == 8 for n in names)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
@@ -191,6 +194,7 @@ def test_hydra_app_bad_override_is_one_line_exit_2(args, needle):
     assert "Traceback" not in res.stderr
 
 
+@pytest.mark.slow
 def test_hydra_app_bad_data_is_one_line_exit_2(tmp_path):
     (tmp_path / "img-a.jpg").write_bytes(b"\xff\xd8 truncated")
     res = _app("dataset=make3d", f"dataset.root={tmp_path}", f"hydra.run.dir={tmp_path / 'o'}")

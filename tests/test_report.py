@@ -46,6 +46,7 @@ from replication.report.runs import (
     per_row_curve,
     timing_for,
 )
+from replication.report.stats import TIMING_ROUNDS
 
 PUB = load_published()
 CUES = ("saxena_nb", "canny", "haze", "texture_energy", "texture_gradient")
@@ -139,8 +140,10 @@ def write_bench(
     medians: dict[str, float],
     stamp: str = "2024-05-01T10:00:00+00:00",
     features: str | None = None,
+    interleaved: bool = True,
 ) -> Path:
-    """Write a pytest-benchmark JSON file (the real top-level structure)."""
+    """Write a pytest-benchmark JSON file (the real top-level structure): one depth-map
+    benchmark per cue and, with ``interleaved``, the interleaved timing of them all."""
     benches = []
     for cue, med in medians.items():
         extra = {"cue": cue, "measure": "depth_map"} | ({"features": features} if features else {})
@@ -155,6 +158,15 @@ def write_bench(
                       "ld15iqr": med * 0.95, "hd15iqr": med * 1.05, "ops": 1 / med,
                       "total": 5 * med, "iterations": 1},
         })  # fmt: skip
+    if interleaved:
+        # the same medians, timed together: each round slows every variant alike
+        slow = [1.0 + 0.3 * ((7 * r) % 5) / 4 for r in range(TIMING_ROUNDS)]
+        rounds = {cue: [med * f for f in slow] for cue, med in medians.items()}
+        fs = features or "default"
+        benches.append({"group": None, "name": f"test_timing_interleaved[{fs}]",
+                        "extra_info": {"measure": "depth_map", "features": fs,
+                                       "interleaved_rounds": rounds},
+                        "stats": {"median": 1.0, "mean": 1.0, "rounds": 1}})  # fmt: skip
     benches.append({"group": "io", "name": "test_jpeg_decode", "extra_info": {"measure": "jpeg_decode"},
                     "stats": {"median": 0.01, "mean": 0.01}})  # fmt: skip
     doc = {
@@ -749,7 +761,7 @@ def test_markdown_renders_github() -> None:
 
 
 def test_benchmark_measure_and_feature_set(tmp_path: Path) -> None:
-    f = write_bench(tmp_path / "b.json", {"haze": 0.5})
+    f = write_bench(tmp_path / "b.json", {"haze": 0.5}, interleaved=False)
     doc = json.loads(f.read_text())
     doc["benchmarks"][0]["extra_info"]["measure"] = "features"
     f.write_text(json.dumps(doc))
@@ -758,6 +770,6 @@ def test_benchmark_measure_and_feature_set(tmp_path: Path) -> None:
     assert timing_for([b], "haze").measure == "features"
     assert timing_for([b], "haze", "depth_map") is None
     assert timing_for([b], "haze", features=MAKE3D_CODE) is None
-    g = write_bench(tmp_path / "c.json", {"haze": 0.7}, features=MAKE3D_CODE)
+    g = write_bench(tmp_path / "c.json", {"haze": 0.7}, features=MAKE3D_CODE, interleaved=False)
     (c,) = [x for x in load_benchmarks(g) if x.cue == "haze"]
     assert timing_for([b, c], "haze", features=MAKE3D_CODE) is c

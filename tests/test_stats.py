@@ -9,11 +9,13 @@ import pytest
 
 from replication.report.stats import (
     INCONCLUSIVE,
+    MIN_IMAGES,
     NOT_SUPPORTED,
     SUPPORTED,
+    TIMING_ROUNDS,
     bootstrap_mean_ci,
     combine_verdicts,
-    compare_timings,
+    compare_timing_rounds,
     image_differences,
     mean_sd,
     outside_tolerance,
@@ -22,6 +24,7 @@ from replication.report.stats import (
     relative_difference,
     sign_test,
 )
+from tests.benchmarks.interleave import interleaved_rounds
 
 # 3 images x 2 seeds, by hand. Image A was tested under seeds 0 and 1, B under seed 0 only,
 # C under seeds 0 and 1: five (seed, image) pairs from three distinct images.
@@ -95,15 +98,72 @@ def test_paired_compare_and_verdicts() -> None:
         paired_compare(np.zeros(2), np.zeros(3))
 
 
-def test_compare_timings() -> None:
-    fast = {"median": 1.0, "q1": 0.9, "q3": 1.1}
-    slow = {"median": 2.0, "q1": 1.9, "q3": 2.1}
-    wide = {"median": 1.5, "q1": 0.5, "q3": 2.5}
-    assert compare_timings(fast, slow) == SUPPORTED
-    assert compare_timings(slow, fast) == NOT_SUPPORTED
-    assert compare_timings(fast, wide) == INCONCLUSIVE
-    assert compare_timings(None, slow) == INCONCLUSIVE
-    assert compare_timings({"median": 1.0}, {"median": 2.0}) == SUPPORTED
+def _drift(n: int) -> np.ndarray:
+    """A machine that slows down by half over the rounds (the same for every variant)."""
+    return 1.0 + 0.5 * np.arange(n) / n
+
+
+def test_interleaved_timing_cancels_a_drift_back_to_back_timing_would_read_as_a_difference():
+    n = TIMING_ROUNDS
+    slow = _drift(n)
+    a, b = 0.98 * slow, 1.00 * slow  # a 2 % faster in every round
+    c = compare_timing_rounds(a, b)
+    assert c.direction == "a<b" and c.ratio == pytest.approx(0.98)
+    assert compare_timing_rounds(b, a).direction == "a>b"
+    assert "in each half" in c.reason
+    # the same times paired across the drift (a's slow rounds against b's fast ones) show none
+    back_to_back = compare_timing_rounds(np.sort(a)[::-1], np.sort(b))
+    assert back_to_back.direction != "a<b"
+
+
+def test_interleaved_timing_needs_both_halves_to_agree():
+    n = TIMING_ROUNDS
+    h = n // 2
+    # a 20 % faster in every round of the first half; in the second 1 % faster in 7 rounds and
+    # 1 % slower in 3 (sign p = 0.34): all 20 rounds say a<b (17 of 20), the second half does not
+    second = np.array([0.99] * (n - h - 3) + [1.01] * 3)
+    a = np.r_[np.full(h, 0.8), second]
+    b = np.ones(n)
+    c = compare_timing_rounds(a, b)
+    assert c.all_rounds.direction == "a<b" and c.first_half.direction == "a<b"
+    assert c.second_half.direction == "unclear"
+    assert c.direction == "unclear" and "halves say" in c.reason
+    # noise with no difference
+    rng = np.random.default_rng(0)
+    noise = compare_timing_rounds(1 + 0.01 * rng.random(n), 1 + 0.01 * rng.random(n))
+    assert noise.direction == "unclear" and noise.reason.startswith("undecided")
+
+
+def test_interleaved_timing_refuses_bad_rounds():
+    with pytest.raises(ValueError, match="shape"):
+        compare_timing_rounds([1.0, 2.0], [1.0])
+    with pytest.raises(ValueError, match="positive"):
+        compare_timing_rounds([1.0, 0.0], [1.0, 1.0])
+    with pytest.raises(ValueError, match="positive"):
+        compare_timing_rounds([1.0, float("nan")], [1.0, 1.0])
+
+
+def test_too_few_rounds_decide_nothing():
+    few = MIN_IMAGES - 1
+    assert compare_timing_rounds(np.full(few, 0.5), np.ones(few)).direction == "unclear"
+
+
+def test_interleaved_rounds_time_every_call_once_per_round_in_a_seeded_order():
+    calls: list[str] = []
+    funcs = {k: (lambda k=k: calls.append(k)) for k in "abc"}
+    times = interleaved_rounds(funcs, rounds=4, seed=3, warmup=1)
+    assert {k: len(v) for k, v in times.items()} == {"a": 4, "b": 4, "c": 4}
+    assert all(t >= 0 for v in times.values() for t in v)
+    rounds = [calls[i : i + 3] for i in range(0, len(calls), 3)]
+    assert len(rounds) == 5 and all(sorted(r) == ["a", "b", "c"] for r in rounds)
+    assert len({tuple(r) for r in rounds}) > 1  # the order changes between rounds
+    calls2: list[str] = []
+    interleaved_rounds({k: (lambda k=k: calls2.append(k)) for k in "abc"}, 4, seed=3)
+    assert calls2 == calls
+    with pytest.raises(ValueError):
+        interleaved_rounds({}, 3)
+    with pytest.raises(ValueError):
+        interleaved_rounds(funcs, 0)
 
 
 def test_tolerance() -> None:

@@ -537,6 +537,7 @@ def _claims_context(
         "resamples": tables.BOOTSTRAP_RESAMPLES,
         "seed": tables.BOOTSTRAP_SEED,
         "decision_rule": stats.DECISION_RULE,
+        "timing_rule": stats.TIMING_RULE,
         "summary": tables.markdown(summary),
         "evidence": tables.markdown(evidence),
         "detail": tables.markdown(detail),

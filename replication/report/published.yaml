@@ -253,7 +253,7 @@ contradictions:
 #                           environment of the paper (paired over the test images)
 #            feature_counts better and others have exactly the Table 2 feature counts
 #            fewer_features better has fewer features than each of others
-#            faster         better is faster than each of others (benchmark IQRs do not overlap)
+#            faster         better is faster than each of others (paired interleaved timing rounds)
 #   better   the variant the paper says is better; others: the variants it is compared with
 #   text     the claim in our words (numbers as the paper prints them)
 #   where    where in the paper the claim is made

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -609,6 +609,13 @@ class Benchmark:
     machine_info, commit_info : dict
     extra : dict
         The whole ``extra_info`` (stage times, ratios, ...).
+    interleaved : str or None
+        For one variant of an interleaved timing (a benchmark whose ``extra_info`` holds
+        ``interleaved_rounds``: every variant timed once per round): the benchmark that timed
+        them all (``name`` is ``"<that name>::<cue>"``), else None.
+    rounds_s : tuple of float
+        That variant's seconds per round, in round order (empty if not interleaved); ``stats``
+        are computed from them.
     """
 
     name: str
@@ -622,6 +629,8 @@ class Benchmark:
     commit_info: dict[str, Any]
     features: str = DEFAULT_FEATURES
     extra: dict[str, Any] = field(default_factory=dict)
+    interleaved: str | None = None
+    rounds_s: tuple[float, ...] = ()
 
 
 def _file_time(path: Path, data: dict[str, Any]) -> tuple[float, str]:
@@ -633,6 +642,52 @@ def _file_time(path: Path, data: dict[str, Any]) -> tuple[float, str]:
             pass
     t = path.stat().st_mtime
     return t, datetime.fromtimestamp(t).isoformat(timespec="seconds")
+
+
+def _interleaved(bench: Benchmark, rounds: Any, f: Path) -> list[Benchmark]:
+    """One :class:`Benchmark` per variant of an interleaved timing, stats from its rounds."""
+    if not isinstance(rounds, dict) or not rounds:
+        raise DataError(f"{f}: {bench.name}: 'interleaved_rounds' is not a cue -> seconds mapping")
+    out, lengths = [], set()
+    for cue, times in rounds.items():
+        ok = (
+            isinstance(times, list)
+            and times
+            and all(
+                isinstance(x, int | float)
+                and not isinstance(x, bool)
+                and math.isfinite(x)
+                and x > 0
+                for x in times
+            )
+        )
+        if not ok:
+            raise DataError(
+                f"{f}: {bench.name}: the rounds of {cue!r} are not a list of positive seconds"
+            )
+        lengths.add(len(times))
+        x = np.asarray(times, dtype=float)
+        q1, med, q3 = (float(v) for v in np.quantile(x, [0.25, 0.5, 0.75]))
+        stats = {"min": float(x.min()), "max": float(x.max()), "mean": float(x.mean()),
+                 "median": med, "q1": q1, "q3": q3, "iqr": q3 - q1, "rounds": float(x.size)}  # fmt: skip
+        rounds_s = tuple(float(v) for v in x)
+        name = f"{bench.name}::{cue}"
+        out.append(
+            replace(
+                bench,
+                name=name,
+                cue=str(cue),
+                stats=stats,
+                interleaved=bench.name,
+                rounds_s=rounds_s,
+            )
+        )
+    if len(lengths) != 1:
+        raise DataError(
+            f"{f}: {bench.name}: its variants have different numbers of rounds "
+            f"({', '.join(map(str, sorted(lengths)))}); interleaved rounds pair one to one"
+        )
+    return out
 
 
 def load_benchmarks(path: Path) -> list[Benchmark]:
@@ -681,8 +736,12 @@ def load_benchmarks(path: Path) -> list[Benchmark]:
                 features=str(extra.get("features") or DEFAULT_FEATURES),
                 extra=dict(extra),
             )
-            if bench.name not in newest or t >= newest[bench.name][0]:
-                newest[bench.name] = (t, bench)
+            entries = [bench]
+            if "interleaved_rounds" in extra:
+                entries = _interleaved(bench, extra["interleaved_rounds"], f)
+            for e in entries:
+                if e.name not in newest or t >= newest[e.name][0]:
+                    newest[e.name] = (t, e)
     return [b for _, b in sorted(newest.values(), key=lambda tb: tb[1].name)]
 
 
@@ -694,10 +753,12 @@ def timing_for(
 ) -> Benchmark | None:
     """Return the benchmark timing one image of ``cue`` with feature set ``features``.
 
-    With ``measure`` None, prefer ``depth_map`` and fall back to ``features``.
+    With ``measure`` None, prefer ``depth_map`` and fall back to ``features``. Of several,
+    an interleaved timing's entry (:attr:`Benchmark.interleaved`) comes first.
     """
     for m in ("depth_map", "features") if measure is None else (measure,):
         hits = [b for b in benchmarks if b.cue == cue and b.measure == m and b.features == features]
+        hits.sort(key=lambda b: b.interleaved is None)
         if hits:
             return hits[0]
     return None

@@ -354,22 +354,94 @@ def combine_verdicts(results: Sequence[PairedResult | None]) -> str:
     return INCONCLUSIVE
 
 
-def compare_timings(a: dict[str, float] | None, b: dict[str, float] | None) -> str:
-    """Verdict of "a is faster than b" from two pytest-benchmark ``stats`` dicts (seconds).
+#: Rounds of an interleaved timing (:func:`compare_timing_rounds`): each half of them must be
+#: able to decide a direction on its own, so twice :data:`MIN_IMAGES`.
+TIMING_ROUNDS = 2 * MIN_IMAGES
+#: The timing decision rule in words, for the report (derived from the constants above).
+TIMING_RULE = (
+    f"every variant is timed once per round (CPU seconds of the benchmark process, one "
+    f"thread), in a seeded random order within each of {TIMING_ROUNDS} rounds, so a slow "
+    "spell of the machine falls on all variants alike; a "
+    "comparison is the paired per-round difference of log times, decided by the rule of the "
+    f"RMS claims with the round as the unit (at least {MIN_IMAGES} rounds, the bootstrap CI and "
+    f"the sign test agreeing at {ALPHA:g}), and it says *a faster* or *b faster* only if all "
+    f"rounds and each half of them ({TIMING_ROUNDS // 2} rounds, one after the other) decide "
+    "the same way"
+)
 
-    Supported if a's third quartile is below b's first quartile (the interquartile ranges do not
-    overlap), not supported if b's third quartile is below a's first, else inconclusive. Without
-    ``q1``/``q3`` the medians are compared directly. Missing input: inconclusive.
+
+@dataclass(frozen=True)
+class TimingComparison:
+    """Interleaved paired timing of a against b, by :data:`TIMING_RULE`.
+
+    Attributes
+    ----------
+    all_rounds, first_half, second_half : PairedResult
+        Paired comparisons of log seconds (a - b) over all rounds and over each half in time.
+    ratio : float
+        exp of the mean log difference over all rounds: a's time as a fraction of b's.
     """
-    if not a or not b or "median" not in a or "median" not in b:
-        return INCONCLUSIVE
-    a_lo, a_hi = a.get("q1", a["median"]), a.get("q3", a["median"])
-    b_lo, b_hi = b.get("q1", b["median"]), b.get("q3", b["median"])
-    if a_hi < b_lo:
-        return SUPPORTED
-    if b_hi < a_lo:
-        return NOT_SUPPORTED
-    return INCONCLUSIVE
+
+    all_rounds: PairedResult
+    first_half: PairedResult
+    second_half: PairedResult
+    ratio: float
+
+    @property
+    def direction(self) -> str:
+        """``"a<b"`` (a faster), ``"a>b"`` or ``"unclear"``: all three must decide alike."""
+        d = {self.all_rounds.direction, self.first_half.direction, self.second_half.direction}
+        return d.pop() if len(d) == 1 else "unclear"
+
+    @property
+    def reason(self) -> str:
+        """The decision in words, e.g. ``"a<b in all 20 rounds and in each half"``."""
+        n = self.all_rounds.n
+        halves = f"{self.first_half.direction} then {self.second_half.direction}"
+        if self.direction != "unclear":
+            return f"{self.direction} over all {n} rounds and in each half"
+        if self.all_rounds.direction == "unclear":
+            return f"undecided over all {n} rounds ({self.all_rounds.reason}); halves: {halves}"
+        return f"{self.all_rounds.direction} over all {n} rounds, but the halves say {halves}"
+
+
+def compare_timing_rounds(
+    a: Sequence[float], b: Sequence[float], n_resamples: int = 2000, seed: int = 0
+) -> TimingComparison:
+    """Compare two variants timed in the same interleaved rounds (seconds, round order).
+
+    Parameters
+    ----------
+    a, b : sequence of float
+        Shape (n_rounds,): the seconds of a and of b in each round, in the order the rounds ran.
+    n_resamples, seed : int
+        Of the bootstrap (:func:`bootstrap_mean_ci`).
+
+    Returns
+    -------
+    TimingComparison
+
+    Raises
+    ------
+    ValueError
+        If the rounds differ in number, or a time is not finite and positive.
+    """
+    ta = np.asarray(a, dtype=float)
+    tb = np.asarray(b, dtype=float)
+    if ta.shape != tb.shape or ta.ndim != 1:
+        raise ValueError(f"interleaved rounds differ in shape: {ta.shape} vs {tb.shape}")
+    if not (np.all(np.isfinite(ta)) and np.all(np.isfinite(tb)) and ta.min(initial=1) > 0
+            and tb.min(initial=1) > 0):  # fmt: skip
+        raise ValueError("interleaved round times must be finite and positive seconds")
+    la, lb = np.log(ta), np.log(tb)
+    h = ta.size // 2
+
+    def part(sl: slice) -> PairedResult:
+        return paired_compare(la[sl], lb[sl], n_resamples=n_resamples, seed=seed)
+
+    whole = part(slice(None))
+    ratio = float(np.exp(whole.mean_diff)) if ta.size else float("nan")
+    return TimingComparison(whole, part(slice(0, h)), part(slice(h, None)), ratio)
 
 
 def relative_difference(replicated: float, published: float) -> float:

@@ -42,7 +42,7 @@ from replication.report.stats import (
     MeanSD,
     PairedResult,
     combine_verdicts,
-    compare_timings,
+    compare_timing_rounds,
     mean_sd,
     outside_tolerance,
     paired_compare_images,
@@ -555,23 +555,38 @@ def _time_verdict(
     benchmarks: list[Benchmark], claim: Claim, pub: Published, features: str
 ) -> tuple[str, str]:
     cues = (claim.a, *claim.others)
-    measure = timing_measure(benchmarks, cues, features)
-    if measure is None:
-        have = [c for c in cues if timing_for(benchmarks, c, None, features) is not None]
-        return INCONCLUSIVE, (
-            f"no common benchmark measure for feature set {features} "
-            f"(timed: {', '.join(have) or 'none'})"
+    found = {c: timing_for(benchmarks, c, None, features) for c in cues}
+    # one interleaved timing (same benchmark, same file) must hold every variant of the claim:
+    # rounds pair only within one run of it
+    sources = {(b.interleaved, b.file, b.datetime) for b in found.values() if b is not None}
+    if any(b is None or b.interleaved is None for b in found.values()) or len(sources) != 1:
+        have = ", ".join(
+            f"{pub.label(c)}: {'interleaved' if b and b.interleaved else b.measure if b else 'none'}"
+            for c, b in found.items()
         )
-    stats = {c: timing_for(benchmarks, c, measure, features).stats for c in cues}
-    verdicts = [compare_timings(stats[claim.a], stats[o]) for o in claim.others]
-    if NOT_SUPPORTED in verdicts:
+        return INCONCLUSIVE, (
+            f"no interleaved timing of all of them with feature set {features} in one "
+            f"benchmark run (found {have}); `make bench-report` times them together"
+        )
+    a = found[claim.a]
+    comps = {
+        o: compare_timing_rounds(a.rounds_s, found[o].rounds_s, seed=BOOTSTRAP_SEED)
+        for o in claim.others
+    }
+    directions = [c.direction for c in comps.values()]
+    if "a>b" in directions:
         v = NOT_SUPPORTED
-    elif all(x == SUPPORTED for x in verdicts):
+    elif all(d == "a<b" for d in directions):
         v = SUPPORTED
     else:
         v = INCONCLUSIVE
-    shown = ", ".join(f"{pub.label(c)} {stats[c]['median']:#.3g} s" for c in cues)
-    return v, f"median per image ({measure}): {shown}; IQRs must not overlap"
+    shown = ", ".join(f"{pub.label(c)} {found[c].stats['median']:#.3g} s" for c in cues)
+    per = "; ".join(
+        f"against {pub.label(o)}: time ratio {c.ratio:.3f}, {c.reason}" for o, c in comps.items()
+    )
+    return v, (
+        f"median per image ({a.measure}, {len(a.rounds_s)} interleaved rounds): {shown}; {per}"
+    )
 
 
 def _rms_verdict(

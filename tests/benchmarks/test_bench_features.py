@@ -17,23 +17,12 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
-from replication.features.cues import CUES, UNION, FeatureSettings
+from replication.features.cues import CUES, UNION
 from replication.features.energies import base_energies
+from tests.benchmarks.presets import GRID, preset
 
 SAMPLE = Path(__file__).resolve().parents[3] / "shared/data/make3d-sample/img-op36-p-251t000.jpg"
-GRID = (55, 305)
 ROUNDS = 5
-FEATURE_SETS = ("default", "make3d_code")
-
-
-def preset(name: str) -> FeatureSettings:
-    """The settings of ``conf/features/<name>.yaml``."""
-    from importlib import resources
-
-    import yaml
-
-    text = resources.files("replication.conf").joinpath(f"features/{name}.yaml").read_text()
-    return FeatureSettings.from_mapping(yaml.safe_load(text))
 
 
 @pytest.fixture(scope="module")

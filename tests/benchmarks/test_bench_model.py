@@ -16,11 +16,9 @@ import pytest
 
 from replication.features.cues import CUES, FeatureSettings
 from replication.features.layout import Layout
-from replication.model import RowModels, solve_rows
+from replication.model import solve_rows
 from replication.normal_equations import energy_row_statistics
-
-GRID = (55, 305)
-FULL = (2272, 1704)
+from tests.benchmarks.presets import GRID, random_model
 
 # the fit, as a script: run in a subprocess so its peak memory is its own
 FIT_SCRIPT = textwrap.dedent(
@@ -87,30 +85,6 @@ def test_fit_peak_memory(benchmark):
     assert res["peak_gb"] <= 6.0
 
 
-def _random_model(banks, settings) -> RowModels:
-    names = list(Layout.of(banks, settings).feature_names)
-    f = len(names)
-    rng = np.random.default_rng(1)
-    return RowModels(
-        mean=rng.random((GRID[0], f)),
-        scale=rng.random((GRID[0], f)) + 0.5,
-        theta=np.zeros((GRID[0], f)),  # the cost does not depend on the values
-        bias=np.full(GRID[0], 2.5),
-        rank=np.full(GRID[0], f),
-        cond=np.ones(GRID[0]),
-        n_train=np.full(GRID[0], 1000),
-        meta={
-            "cue": "x",
-            "banks": list(banks),
-            "feature_names": names,
-            "target": "log",
-            "grid_shape": list(GRID),
-            "image_shape": list(FULL),
-            "depth_range": [0.9, 81.9],
-        },
-    )
-
-
 @pytest.mark.parametrize("cue", sorted(CUES))
 def test_depth_map(benchmark, cue, full_size_image):
     """One depth map: the variant's features at 3 scales + 55 per-row predictions, 1 thread."""
@@ -120,7 +94,7 @@ def test_depth_map(benchmark, cue, full_size_image):
     from replication.predict import predict_depth
 
     settings = FeatureSettings()
-    model = _random_model(CUES[cue].banks, settings)
+    model = random_model(CUES[cue].banks, settings)
     cv2.setNumThreads(1)
     benchmark.extra_info.update({"measure": "depth_map", "cue": cue})
     with threadpool_limits(limits=1):
