@@ -74,7 +74,7 @@ empty :=
 space := $(empty) $(empty)
 
 .DEFAULT_GOAL := help
-.PHONY: help setup lock test test-slow lint format replicate papers test134 synthetic data prepare prepare-only sweep sweep-only bench bench-short bench-report bench-study bench-compare report sensitivity check baseline clean
+.PHONY: help setup lock test test-slow lint format replicate papers test134 synthetic data prepare prepare-only sweep sweep-only bench bench-short bench-report bench-study bench-prepare bench-jobs bench-compare report sensitivity check baseline clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -188,6 +188,16 @@ bench-study: $(SETUP) ## the 30-run sweep vs one run, features cached, Grams col
 	@mkdir -p $(BENCH_DIR)
 	STUDY=1 $(PY) -m pytest tests/benchmarks/test_bench_study.py -q -o addopts="" -p no:cacheprovider \
 	  --benchmark-only --benchmark-json=$(BENCH_DIR)/study.json
+
+bench-prepare: $(SETUP) ## prepare (features cached, Grams cold) beside its GEMM floor, and its peak memory (after `make prepare`); reports/benchmarks/prepare.json
+	@mkdir -p $(BENCH_DIR)
+	STUDY=1 PREPARE_EXPERIMENTS=$(call commas,$(EXPERIMENTS)) $(PY) -m pytest tests/benchmarks/test_bench_prepare.py -q -s -o addopts="" -p no:cacheprovider \
+	  --benchmark-only --benchmark-json=$(BENCH_DIR)/prepare.json
+
+bench-jobs: $(SETUP) ## Hydra's fixed cost per job: the papers' 30-job sweep of a job that does nothing; reports/benchmarks/jobs.json
+	@mkdir -p $(BENCH_DIR)
+	STUDY=1 $(PY) -m pytest tests/benchmarks/test_bench_hydra.py -q -s -o addopts="" -p no:cacheprovider \
+	  --benchmark-only --benchmark-json=$(BENCH_DIR)/jobs.json
 
 BENCH_BASE ?=
 bench-compare: $(SETUP) ## compare with the last `make bench` run (or BENCH_BASE=NNNN); fails on +25% median

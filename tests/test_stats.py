@@ -119,9 +119,10 @@ def test_interleaved_timing_cancels_a_drift_back_to_back_timing_would_read_as_a_
 def test_interleaved_timing_needs_both_halves_to_agree():
     n = TIMING_ROUNDS
     h = n // 2
-    # a 20 % faster in every round of the first half; in the second 1 % faster in 7 rounds and
-    # 1 % slower in 3 (sign p = 0.34): all 20 rounds say a<b (17 of 20), the second half does not
-    second = np.array([0.99] * (n - h - 3) + [1.01] * 3)
+    # a 20 % faster in every round of the first half; in the second 1 % faster in half the
+    # rounds and 1 % slower in the others: all rounds say a<b, the second half does not
+    m = n - h
+    second = np.array([0.99] * (m // 2) + [1.01] * (m - m // 2))
     a = np.r_[np.full(h, 0.8), second]
     b = np.ones(n)
     c = compare_timing_rounds(a, b)

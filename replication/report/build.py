@@ -499,24 +499,71 @@ def _stages_context(stages: list[Benchmark]) -> dict[str, Any] | None:
     }
 
 
+def _floors_table(benches: list[Benchmark]) -> str | None:
+    """Each stage timed on its own beside its floor, measured in the same benchmark run.
+
+    ``prepare`` (``make bench-prepare``) against the GEMM its normal equations need; the papers'
+    sweep (``make bench-study``) against one 646-feature run; a Hydra job that does nothing
+    (``make bench-jobs``) against its target. None when none of them has been run.
+    """
+
+    def source(b: Benchmark, target: str) -> str:
+        return f"`make {target}`, {b.datetime[:16]}, commit {_short_commit(b)}"
+
+    rows = []
+    for b in benches:
+        x = b.extra
+        if b.measure == "prepare":
+            passes = sum(x.get("passes") or [])
+            rows.append(
+                {
+                    "What": f"prepare of `{x.get('experiments', '?')}`: features cached, normal "
+                    f"equations cold (peak RSS {_seconds(x, 'peak_rss_gb', 2)} GB, target <= "
+                    f"{x.get('target_peak_rss_gb', '?')} GB)",
+                    "Time (s)": _seconds(x, "prepare_s"),
+                    "Floor (s)": f"{_seconds(x, 'gemm_floor_s')}: the GEMM, one image "
+                    f"{_seconds(x, 'gemm_image_s', 3)} s x {passes} image passes / "
+                    f"{x.get('cores', '?')} cores",
+                    "x floor": _seconds(x, "ratio", 2),
+                    "Target": f"<= {x.get('target_ratio', '?')} x",
+                    "Source": source(b, "bench-prepare"),
+                }
+            )
+        elif b.measure == "study":
+            rows.append(
+                {
+                    "What": f"the papers' sweep: prepare {_seconds(x, 'prepare_s')} s + "
+                    f"{x.get('n_runs', '?')} jobs {_seconds(x, 'jobs_s')} s, Grams cold",
+                    "Time (s)": _seconds(x, "sweep_s"),
+                    "Floor (s)": f"{_seconds(x, 'single_run_s')}: one 646-feature run",
+                    "x floor": _seconds(x, "ratio", 2),
+                    "Target": f"<= {x.get('target_ratio', '?')} x",
+                    "Source": source(b, "bench-study"),
+                }
+            )
+        elif b.measure == "hydra_job":
+            rows.append(
+                {
+                    "What": f"one Hydra job that does nothing (launcher `{x.get('launcher')}`): "
+                    f"({_seconds(x, 'sweep_s', 2)} s for {x.get('n_jobs', '?')} jobs - "
+                    f"{_seconds(x, 'one_job_s', 2)} s for 1) / {int(x.get('n_jobs', 2)) - 1}",
+                    "Time (s)": _seconds(x, "per_job_s", 3),
+                    "Floor (s)": "",
+                    "x floor": "",
+                    "Target": f"<= {x.get('target_per_job_s', '?')} s",
+                    "Source": source(b, "bench-jobs"),
+                }
+            )
+    return tables.markdown(pd.DataFrame(rows)) if rows else None
+
+
 def _study_context(benches: list[Benchmark]) -> dict[str, Any]:
-    """The whole study's cost: ``make replicate`` stage times and the sweep against one run."""
+    """The whole study's cost: ``make replicate`` stage times, and stages beside their floors."""
     stages = sorted(
         (b for b in benches if b.measure == "replicate_stage"),
         key=lambda b: (b.extra.get("order", 0), b.name),
     )
-    sweeps = [
-        {
-            "when": b.datetime,
-            "commit": _short_commit(b),
-            **{k: _seconds(b.extra, f"{k}_s") for k in ("single_run", "sweep", "prepare", "jobs")},
-            "ratio": _seconds(b.extra, "ratio", 2),
-            "target": b.extra.get("target_ratio", "?"),
-        }
-        for b in benches
-        if b.measure == "study"
-    ]
-    return {"stages": _stages_context(stages), "sweeps": sweeps}
+    return {"stages": _stages_context(stages), "floors": _floors_table(benches)}
 
 
 def _claims_context(

@@ -355,8 +355,9 @@ def combine_verdicts(results: Sequence[PairedResult | None]) -> str:
 
 
 #: Rounds of an interleaved timing (:func:`compare_timing_rounds`): each half of them must be
-#: able to decide a direction on its own, so twice :data:`MIN_IMAGES`.
-TIMING_ROUNDS = 2 * MIN_IMAGES
+#: able to decide a direction on its own, with twice the :data:`MIN_IMAGES` units a decision
+#: needs, since one depth map's time varies by 10-20 % from round to round on a small machine.
+TIMING_ROUNDS = 4 * MIN_IMAGES
 #: The timing decision rule in words, for the report (derived from the constants above).
 TIMING_RULE = (
     f"every variant is timed once per round (CPU seconds of the benchmark process, one "
