@@ -186,12 +186,13 @@ bench-report: $(SETUP) ## only the timings the report shows (every variant's dep
 
 bench-study: $(SETUP) ## the 30-run sweep vs one run, features cached, Grams cold (after `make prepare`); reports/benchmarks/study.json
 	@mkdir -p $(BENCH_DIR)
-	STUDY=1 $(PY) -m pytest tests/benchmarks/test_bench_study.py -q -o addopts="" -p no:cacheprovider \
+	STUDY=1 BENCH_OVERRIDES="$(DATA_ARGS)" $(PY) -m pytest tests/benchmarks/test_bench_study.py -q -o addopts="" -p no:cacheprovider \
 	  --benchmark-only --benchmark-json=$(BENCH_DIR)/study.json
 
 bench-prepare: $(SETUP) ## prepare (features cached, Grams cold) beside its GEMM floor, and its peak memory (after `make prepare`); reports/benchmarks/prepare.json
 	@mkdir -p $(BENCH_DIR)
-	STUDY=1 PREPARE_EXPERIMENTS=$(call commas,$(EXPERIMENTS)) $(PY) -m pytest tests/benchmarks/test_bench_prepare.py -q -s -o addopts="" -p no:cacheprovider \
+	STUDY=1 PREPARE_EXPERIMENTS=$(call commas,$(EXPERIMENTS)) BENCH_OVERRIDES="$(DATA_ARGS)" \
+	  $(PY) -m pytest tests/benchmarks/test_bench_prepare.py -q -s -o addopts="" -p no:cacheprovider \
 	  --benchmark-only --benchmark-json=$(BENCH_DIR)/prepare.json
 
 bench-jobs: $(SETUP) ## Hydra's fixed cost per job: the papers' 30-job sweep of a job that does nothing; reports/benchmarks/jobs.json

@@ -46,7 +46,7 @@ from replication.report.runs import (
     per_row_curve,
     timing_for,
 )
-from replication.report.stats import TIMING_ROUNDS
+from replication.report.stats import TIMING_CLOCK, TIMING_ROUNDS
 
 PUB = load_published()
 CUES = ("saxena_nb", "canny", "haze", "texture_energy", "texture_gradient")
@@ -165,7 +165,8 @@ def write_bench(
         fs = features or "default"
         benches.append({"group": None, "name": f"test_timing_interleaved[{fs}]",
                         "extra_info": {"measure": "depth_map", "features": fs,
-                                       "interleaved_rounds": rounds},
+                                       "interleaved_rounds": rounds,
+                                       "interleaved_clock": TIMING_CLOCK},
                         "stats": {"median": 1.0, "mean": 1.0, "rounds": 1}})  # fmt: skip
     benches.append({"group": "io", "name": "test_jpeg_decode", "extra_info": {"measure": "jpeg_decode"},
                     "stats": {"median": 0.01, "mean": 0.01}})  # fmt: skip

@@ -23,10 +23,11 @@ def _write(path: Path, *benches: dict, commit: str = "abcdef0123456789") -> Path
 
 PREPARE = {"measure": "prepare", "prepare_s": 189.0, "gemm_floor_s": 72.0, "ratio": 2.625,
            "target_ratio": 1.3, "peak_rss_gb": 2.5, "target_peak_rss_gb": 3.0,
-           "gemm_image_s": 0.18, "passes": [400, 400], "cores": 2, "experiments": "a,b"}  # fmt: skip
+           "gemm_image_s": 0.18, "passes": [400, 400], "cores": 2, "experiments": "a,b",
+           "width": 686, "dataset_root": "data/x"}  # fmt: skip
 STUDY = {"measure": "study", "single_run_s": 65.0, "prepare_s": 97.0, "jobs_s": 59.0,
          "sweep_s": 156.0, "ratio": 2.4, "target_ratio": 2.0, "n_runs": 30}  # fmt: skip
-JOBS = {"measure": "hydra_job", "launcher": "local_parallel", "n_jobs": 30, "sweep_s": 12.6,
+JOBS = {"measure": "hydra_job", "launcher": "local_parallel", "parallel": 2, "n_jobs": 30, "sweep_s": 12.6,
         "one_job_s": 3.0, "per_job_s": 0.331, "target_per_job_s": 0.3}  # fmt: skip
 
 
@@ -39,8 +40,9 @@ def test_each_stage_beside_its_floor_and_target(tmp_path: Path) -> None:
     assert len(lines) == 3
     prep = next(ln for ln in lines if "prepare of `a,b`" in ln)
     # 0.18 s x 800 passes / 2 cores = 72 s; 189 / 72 = 2.62
-    assert "72.0: the GEMM, one image 0.180 s x 800 image passes / 2 cores" in prep
-    assert "| 2.62 " in prep and "<= 1.3 x" in prep and "peak RSS 2.50 GB" in prep
+    assert "72.0: the GEMM of one image's per-row products (686 columns" in prep
+    assert "0.180 s x 800 image passes / 2 cores" in prep and "on `data/x`" in prep
+    assert "| 2.62 " in prep and "<= 1.3 x" in prep and "peak RSS 2.50 GiB" in prep
     assert "`make bench-prepare`" in prep and "abcdef012345" in prep
     sweep = next(ln for ln in lines if "the papers' sweep" in ln)
     assert "65.0: one 646-feature run" in sweep and "| 2.40 " in sweep and "1234567890ab" in sweep

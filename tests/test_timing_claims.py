@@ -12,7 +12,13 @@ from replication.errors import DataError
 from replication.report import tables
 from replication.report.published import load_published
 from replication.report.runs import load_benchmarks, timing_for
-from replication.report.stats import INCONCLUSIVE, NOT_SUPPORTED, SUPPORTED, TIMING_ROUNDS
+from replication.report.stats import (
+    INCONCLUSIVE,
+    NOT_SUPPORTED,
+    SUPPORTED,
+    TIMING_CLOCK,
+    TIMING_ROUNDS,
+)
 from tests.test_report import write_bench
 
 PUB = load_published()
@@ -20,7 +26,12 @@ CANNY = next(c for c in PUB.claims if c.id == "000-canny-faster")
 HAZE = next(c for c in PUB.claims if c.id == "001-haze-fastest")
 
 
-def _interleaved(path: Path, rounds: dict[str, list[float]], features: str = "default") -> Path:
+def _interleaved(
+    path: Path,
+    rounds: dict[str, list[float]],
+    features: str = "default",
+    clock: str | None = TIMING_CLOCK,
+) -> Path:
     doc = json.loads(write_bench(path, {}, interleaved=False).read_text())
     doc["benchmarks"].append(
         {
@@ -30,7 +41,8 @@ def _interleaved(path: Path, rounds: dict[str, list[float]], features: str = "de
                 "measure": "depth_map",
                 "features": features,
                 "interleaved_rounds": rounds,
-            },
+            }
+            | ({"interleaved_clock": clock} if clock else {}),
             "stats": {"median": 1.0},
         }
     )
@@ -119,3 +131,39 @@ def test_malformed_rounds_name_the_file(tmp_path: Path, rounds, message: str) ->
     with pytest.raises(DataError, match=message) as e:
         load_benchmarks(f)
     assert "bad.json" in str(e.value)
+
+
+@pytest.mark.parametrize(
+    ("n", "clock", "why"),
+    [
+        (TIMING_ROUNDS // 2, TIMING_CLOCK, f"{TIMING_ROUNDS // 2} rounds"),
+        (TIMING_ROUNDS, "perf_counter", "timed with perf_counter"),
+        (TIMING_ROUNDS, None, "an unnamed clock"),
+    ],
+)
+def test_rounds_the_rule_does_not_describe_decide_nothing(tmp_path: Path, n, clock, why) -> None:
+    rounds = {"canny": _drifting(0.5, n), "saxena_nb": _drifting(1.0, n)}
+    f = _interleaved(tmp_path / "b.json", rounds, clock=clock)
+    v, evidence = _verdict(load_benchmarks(f), CANNY)
+    assert v == INCONCLUSIVE and why in evidence and f"needs {TIMING_ROUNDS} rounds" in evidence
+
+
+def test_table2_takes_every_time_from_one_run_or_names_each_source(tmp_path: Path) -> None:
+    from replication.report.runs import RunSet
+
+    timed = {"canny": _drifting(0.5), "saxena_nb": _drifting(1.0)}
+    one = load_benchmarks(_interleaved(tmp_path / "one" / "b.json", timed))
+    t2 = tables.table2(PUB, RunSet(tmp_path, []), one, "000", 0.1, features=["default"])
+    cells = t2.loc[t2["Parameter"] == "Computation time (s)", "Replicated (default)"].tolist()
+    assert cells and all(c.endswith("(median, depth_map)") for c in cells)
+    # the newer interleaved run lacks Nevatia-Babu: its cell comes from an older benchmark
+    older = write_bench(tmp_path / "two" / "a.json", {"saxena_nb": 3.0}, interleaved=False)
+    doc = json.loads(older.read_text())
+    doc["datetime"] = "2023-01-01T00:00:00+00:00"
+    older.write_text(json.dumps(doc))
+    _interleaved(tmp_path / "two" / "b.json", {"canny": _drifting(0.5)})
+    mixed = load_benchmarks(tmp_path / "two")
+    t2 = tables.table2(PUB, RunSet(tmp_path, []), mixed, "000", 0.1, features=["default"])
+    cells = t2.loc[t2["Parameter"] == "Computation time (s)", "Replicated (default)"].tolist()
+    assert all("not timed with the others" in c for c in cells), cells
+    assert any("test_depth_map[saxena_nb-default]" in c for c in cells)

@@ -518,12 +518,14 @@ def _floors_table(benches: list[Benchmark]) -> str | None:
             rows.append(
                 {
                     "What": f"prepare of `{x.get('experiments', '?')}`: features cached, normal "
-                    f"equations cold (peak RSS {_seconds(x, 'peak_rss_gb', 2)} GB, target <= "
-                    f"{x.get('target_peak_rss_gb', '?')} GB)",
+                    f"equations cold, on `{x.get('dataset_root', '?')}` (peak RSS "
+                    f"{_seconds(x, 'peak_rss_gb', 2)} GiB, target <= "
+                    f"{x.get('target_peak_rss_gb', '?')} GiB)",
                     "Time (s)": _seconds(x, "prepare_s"),
-                    "Floor (s)": f"{_seconds(x, 'gemm_floor_s')}: the GEMM, one image "
-                    f"{_seconds(x, 'gemm_image_s', 3)} s x {passes} image passes / "
-                    f"{x.get('cores', '?')} cores",
+                    "Floor (s)": f"{_seconds(x, 'gemm_floor_s')}: the GEMM of one image's "
+                    f"per-row products ({x.get('width', '?')} columns, one core, batched "
+                    f"`np.matmul`) {_seconds(x, 'gemm_image_s', 3)} s x {passes} image passes "
+                    f"/ {x.get('cores', '?')} cores",
                     "x floor": _seconds(x, "ratio", 2),
                     "Target": f"<= {x.get('target_ratio', '?')} x",
                     "Source": source(b, "bench-prepare"),
@@ -544,7 +546,8 @@ def _floors_table(benches: list[Benchmark]) -> str | None:
         elif b.measure == "hydra_job":
             rows.append(
                 {
-                    "What": f"one Hydra job that does nothing (launcher `{x.get('launcher')}`): "
+                    "What": f"wall time per Hydra job that does nothing, launcher "
+                    f"`{x.get('launcher')}` running {x.get('parallel', '?')} at a time: "
                     f"({_seconds(x, 'sweep_s', 2)} s for {x.get('n_jobs', '?')} jobs - "
                     f"{_seconds(x, 'one_job_s', 2)} s for 1) / {int(x.get('n_jobs', 2)) - 1}",
                     "Time (s)": _seconds(x, "per_job_s", 3),

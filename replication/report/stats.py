@@ -358,10 +358,13 @@ def combine_verdicts(results: Sequence[PairedResult | None]) -> str:
 #: able to decide a direction on its own, with twice the :data:`MIN_IMAGES` units a decision
 #: needs, since one depth map's time varies by 10-20 % from round to round on a small machine.
 TIMING_ROUNDS = 4 * MIN_IMAGES
+#: The clock an interleaved timing must be taken with (a name in :mod:`time`): the process's CPU
+#: seconds, so that time spent waiting for a core another process holds does not count.
+TIMING_CLOCK = "process_time"
 #: The timing decision rule in words, for the report (derived from the constants above).
 TIMING_RULE = (
-    f"every variant is timed once per round (CPU seconds of the benchmark process, one "
-    f"thread), in a seeded random order within each of {TIMING_ROUNDS} rounds, so a slow "
+    f"every variant is timed once per round (CPU seconds of the benchmark process, "
+    f"`time.{TIMING_CLOCK}`, one thread), in a seeded random order within each of {TIMING_ROUNDS} rounds, so a slow "
     "spell of the machine falls on all variants alike; a "
     "comparison is the paired per-round difference of log times, decided by the rule of the "
     f"RMS claims with the round as the unit (at least {MIN_IMAGES} rounds, the bootstrap CI and "
@@ -396,7 +399,7 @@ class TimingComparison:
 
     @property
     def reason(self) -> str:
-        """The decision in words, e.g. ``"a<b in all 20 rounds and in each half"``."""
+        """The decision in words, e.g. ``"a<b over all 40 rounds and in each half"``."""
         n = self.all_rounds.n
         halves = f"{self.first_half.direction} then {self.second_half.direction}"
         if self.direction != "unclear":

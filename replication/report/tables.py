@@ -39,6 +39,8 @@ from replication.report.stats import (
     MIN_IMAGES,
     NOT_SUPPORTED,
     SUPPORTED,
+    TIMING_CLOCK,
+    TIMING_ROUNDS,
     MeanSD,
     PairedResult,
     combine_verdicts,
@@ -253,18 +255,43 @@ def _count_cells(runs: RunSet, cue: str, published: int) -> tuple[str, str, str]
     return rep_s, diff, "ok" if counts == [published] else "MISMATCH"
 
 
+def one_timing_run(
+    benchmarks: list[Benchmark], cues: Sequence[str], features: str = DEFAULT_FEATURES
+) -> dict[str, Benchmark] | None:
+    """Every one of ``cues`` from one interleaved timing run (one benchmark, file and time).
+
+    Rounds pair, and medians compare, only within one run of the interleaved benchmark; the
+    newest such run that holds all ``cues`` with feature set ``features``, else None.
+    """
+    groups: dict[tuple[str, str, str], dict[str, Benchmark]] = {}
+    for b in benchmarks:
+        if b.interleaved is not None and b.features == features and b.cue in cues:
+            groups.setdefault((b.interleaved, str(b.file), b.datetime), {})[b.cue] = b
+    full = [(key, g) for key, g in groups.items() if set(g) == set(cues)]
+    if not full:
+        return None
+    return max(full, key=lambda kg: kg[0][2])[1]
+
+
 def _time_cells(
-    benchmarks: list[Benchmark], cue: str, published: float, measure: str | None, features: str
+    benchmarks: list[Benchmark],
+    cue: str,
+    published: float,
+    measure: str | None,
+    features: str,
+    together: dict[str, Benchmark] | None,
 ) -> tuple[str, str, str]:
-    b = (
-        timing_for(benchmarks, cue, measure, features)
-        if measure
-        else timing_for(benchmarks, cue, None, features)
-    )
+    if together is not None:
+        b = together[cue]
+        how = f"median, {b.measure}"
+    else:
+        # no one run timed every variant of the paper: each cell names its own benchmark
+        b = timing_for(benchmarks, cue, measure, features)
+        how = f"median, {b.measure}, {b.name}, not timed with the others" if b else ""
     med = b.stats.get("median") if b else None
     if med is None:
         return MISSING, MISSING, MISSING
-    return f"{med:#.3g} s (median, {b.measure})", _speed(published, med), "n/a (other machine)"
+    return f"{med:#.3g} s ({how})", _speed(published, med), "n/a (other machine)"
 
 
 def table2(
@@ -286,6 +313,8 @@ def table2(
     fsets = list(features or feature_sets(runs))
     sel = {fs: paper_runs(runs, fs) for fs in fsets}
     measures = {fs: timing_measure(benchmarks, info["cues"], fs) for fs in fsets}
+    timed = [c for c in info["cues"] if _entry(pub, paper, 2, "time_s", c) is not None]
+    together = {fs: one_timing_run(benchmarks, timed, fs) for fs in fsets}
     rows = []
     for cue in info["cues"]:
         label = pub.label(cue)
@@ -313,7 +342,9 @@ def table2(
         if e is not None:
             row = {"Parameter": "Computation time (s)", "Variant": label, "Published": e["printed"]}
             for fs in fsets:
-                cells = _time_cells(benchmarks, cue, float(e["value"]), measures[fs], fs)
+                cells = _time_cells(
+                    benchmarks, cue, float(e["value"]), measures[fs], fs, together[fs]
+                )
                 row.update(dict(zip(_cols(fs), cells, strict=True)))
             rows.append({**row, "Notes": _notes(pub, e["id"])})
     return pd.DataFrame(rows)
@@ -555,20 +586,25 @@ def _time_verdict(
     benchmarks: list[Benchmark], claim: Claim, pub: Published, features: str
 ) -> tuple[str, str]:
     cues = (claim.a, *claim.others)
-    found = {c: timing_for(benchmarks, c, None, features) for c in cues}
-    # one interleaved timing (same benchmark, same file) must hold every variant of the claim:
-    # rounds pair only within one run of it
-    sources = {(b.interleaved, b.file, b.datetime) for b in found.values() if b is not None}
-    if any(b is None or b.interleaved is None for b in found.values()) or len(sources) != 1:
-        have = ", ".join(
-            f"{pub.label(c)}: {'interleaved' if b and b.interleaved else b.measure if b else 'none'}"
-            for c, b in found.items()
+    found = one_timing_run(benchmarks, cues, features)
+    if found is None:
+        have = {c: timing_for(benchmarks, c, None, features) for c in cues}
+        shown = ", ".join(
+            f"{pub.label(c)}: {'interleaved' if b and b.interleaved else b.name if b else 'none'}"
+            for c, b in have.items()
         )
         return INCONCLUSIVE, (
             f"no interleaved timing of all of them with feature set {features} in one "
-            f"benchmark run (found {have}); `make bench-report` times them together"
+            f"benchmark run (found {shown}); `make bench-report` times them together"
         )
     a = found[claim.a]
+    n, clock = len(a.rounds_s), a.extra.get("interleaved_clock")
+    if n != TIMING_ROUNDS or clock != TIMING_CLOCK:
+        return INCONCLUSIVE, (
+            f"the interleaved timing ({a.file.name}) has {n} rounds timed with "
+            f"{clock or 'an unnamed clock'}; the rule needs {TIMING_ROUNDS} rounds of "
+            f"`time.{TIMING_CLOCK}` (rerun `make bench-report`)"
+        )
     comps = {
         o: compare_timing_rounds(a.rounds_s, found[o].rounds_s, seed=BOOTSTRAP_SEED)
         for o in claim.others

@@ -1,10 +1,12 @@
 """The sweep's Hydra app with a task that does nothing: what a job costs before it works.
 
-``python tests/benchmarks/noop_app.py -m <overrides>`` composes ``replication.conf`` exactly as
-``python -m replication.run`` does (same defaults, callbacks, launcher, output folders, job
-logging) and returns at once, so a multirun of it times Hydra's fixed cost per job: the compose
-of each job's config, the launcher's process pool, the output folder and ``.hydra/`` files, the
-logging set-up. ``test_bench_hydra.py`` runs it.
+``python tests/benchmarks/noop_app.py -m <overrides>`` does what ``python -m replication.run``
+does before and around a job (:func:`replication.run.main`: every sweep value's config composed
+and validated once, then Hydra on ``replication.conf`` with the same defaults, callbacks,
+launcher, output folders and job logging), with a task that returns at once. A multirun of it
+times Hydra's fixed cost per job: the compose of each job's config, the launcher's process
+pool, the output folder and ``.hydra/`` files, the logging set-up. ``test_bench_hydra.py``
+runs it.
 """
 
 from __future__ import annotations
@@ -20,4 +22,9 @@ def app(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
+    import sys
+
+    from replication.run import check_overrides
+
+    check_overrides(sys.argv[1:])
     app()

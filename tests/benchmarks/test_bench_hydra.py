@@ -6,12 +6,14 @@ folder with its ``.hydra/`` files and sets up logging. ``noop_app.py`` is the sa
 same config with a task that returns at once, so these multiruns time only that:
 
 - the papers' sweep (``+experiment=all_variants``, 30 jobs) and a one-job multirun, with the
-  sweep's launcher: the cost per job is ``(t_30 - t_1) / 29`` (the process, the imports and the
-  pool are paid once, in ``t_1``);
-- the same with Hydra's in-process ``basic`` launcher.
+  sweep's launcher: the wall time per job is ``(t_30 - t_1) / 29`` (the process, the imports and
+  the pool are paid once, in ``t_1``). That launcher runs ``parallel`` jobs at a time, so one
+  job's own cost is about ``parallel`` times its share of the wall time;
+- the same with Hydra's in-process ``basic`` launcher (one job at a time).
 
-``extra_info``: ``{"measure": "hydra_job", "launcher", "n_jobs", "sweep_s", "one_job_s",
-"per_job_s", "target_per_job_s"}``. Run with ``make bench-jobs``; skipped unless ``STUDY=1``.
+``extra_info``: ``{"measure": "hydra_job", "launcher", "parallel", "n_jobs", "sweep_s",
+"one_job_s", "per_job_s", "target_per_job_s"}`` (``per_job_s``: wall seconds per job).
+Run with ``make bench-jobs``; skipped unless ``STUDY=1``.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from replication.config import compose_plain
 
 ROOT = Path(__file__).resolve().parents[2]
 APP = Path(__file__).with_name("noop_app.py")
@@ -59,10 +63,13 @@ def test_hydra_cost_per_job(benchmark, tmp_path: Path, launcher: str) -> None:
     made = [p for p in (tmp_path / "sweep").iterdir() if (p / ".hydra").is_dir()]
     assert len(made) == N_JOBS, f"{len(made)} job folders, expected {N_JOBS}"
     per_job = (sweep - one) / (N_JOBS - 1)
+    launch = compose_plain([f"hydra/launcher={launcher}"], hydra=True)["hydra"]["launcher"]
+    parallel = int(launch.get("n_jobs") or 1)
     benchmark.extra_info.update(
         {
             "measure": "hydra_job",
             "launcher": launcher,
+            "parallel": parallel,
             "n_jobs": N_JOBS,
             "sweep_s": sweep,
             "one_job_s": one,

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import subprocess
 import sys
 import textwrap
@@ -33,6 +34,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 FEATURES = ROOT / ".cache" / "features"
 EXPERIMENTS = os.environ.get("PREPARE_EXPERIMENTS", "all_variants,make3d_code,test134")
+#: the data set's overrides (``make bench-prepare`` passes those of ``DATA=`` / ``SIZE=``)
+DATA_OVERRIDES = shlex.split(os.environ.get("BENCH_OVERRIDES", ""))
 TARGET_RATIO = 1.3
 TARGET_PEAK_GB = 3.0
 
@@ -78,6 +81,7 @@ def gemm_image_seconds(width: int, n_cols: int, n_rows: int, rounds: int = 5) ->
 
 def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
     from replication.config import compose_plain
+    from replication.data.make3d_spec import GRID_SHAPE
     from replication.features.cues import FeatureSettings
     from replication.features.layout import Layout
 
@@ -86,7 +90,12 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
     cache = tmp_path / "cache"
     cache.mkdir()
     (cache / "features").symlink_to(FEATURES, target_is_directory=True)
-    overrides = [f"+experiment={EXPERIMENTS}", f"cache_dir={cache}", "progress=false"]
+    overrides = [
+        f"+experiment={EXPERIMENTS}",
+        *DATA_OVERRIDES,
+        f"cache_dir={cache}",
+        "progress=false",
+    ]
 
     def run() -> dict:
         out = subprocess.run(
@@ -96,8 +105,9 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
         return json.loads(out.stdout.strip().splitlines()[-1])
 
     res = benchmark.pedantic(run, rounds=1, iterations=1)
-    cfg = compose_plain([])
-    n_rows, n_cols = cfg["dataset"]["generate"]["grid_shape"]
+    cfg = compose_plain(DATA_OVERRIDES)
+    # a synthetic set's grid is its config's; a Make3D folder's is the format's
+    n_rows, n_cols = (cfg["dataset"].get("generate") or {}).get("grid_shape") or GRID_SHAPE
     width = Layout.union(FeatureSettings.from_mapping(cfg["features"])).n_features + 2
     per_image = gemm_image_seconds(width, n_cols, n_rows)
     cores = os.cpu_count() or 1
@@ -117,6 +127,7 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
             "width": width,
             "n_rows": n_rows,
             "experiments": EXPERIMENTS,
+            "dataset_root": cfg["dataset"]["root"],
         }
     )
     print(

@@ -17,6 +17,7 @@ full-size set and takes minutes); ``make bench-study`` sets it.
 from __future__ import annotations
 
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -27,6 +28,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 FEATURES = ROOT / ".cache" / "features"
 TARGET_RATIO = 2.0
+#: the data set's overrides (``make bench-study`` passes those of ``DATA=`` / ``SIZE=``)
+DATA_OVERRIDES = shlex.split(os.environ.get("BENCH_OVERRIDES", ""))
 
 pytestmark = pytest.mark.skipif(
     os.environ.get("STUDY") != "1", reason="the study benchmark runs with `make bench-study`"
@@ -50,7 +53,7 @@ def _timed(argv: list[str]) -> float:
 
 
 def test_sweep_against_one_run(benchmark, tmp_path: Path) -> None:
-    common = ["progress=false"]
+    common = [*DATA_OVERRIDES, "progress=false"]
     (tmp_path / "single").mkdir()
     single_cache = _cold_cache(tmp_path / "single")
     single = _timed(
@@ -70,7 +73,14 @@ def test_sweep_against_one_run(benchmark, tmp_path: Path) -> None:
         work.mkdir()
         cache = _cold_cache(work)
         prep = _timed(
-            ["-m", "replication", "prepare", "+experiment=all_variants", f"cache_dir={cache}"]
+            [
+                "-m",
+                "replication",
+                "prepare",
+                "+experiment=all_variants",
+                *DATA_OVERRIDES,
+                f"cache_dir={cache}",
+            ]
         )
         runs = _timed(
             [
@@ -99,6 +109,7 @@ def test_sweep_against_one_run(benchmark, tmp_path: Path) -> None:
             "ratio": ratio,
             "target_ratio": TARGET_RATIO,
             "n_runs": 30,
+            "dataset_overrides": DATA_OVERRIDES,
         }
     )
     assert ratio <= TARGET_RATIO, (

@@ -11,13 +11,14 @@ decides "a is faster than b" on the paired per-round differences
 
 from __future__ import annotations
 
+import time
 from functools import partial
 
 import pytest
 
 from replication.features.cues import CUES
 from replication.predict import predict_depth
-from replication.report.stats import TIMING_ROUNDS
+from replication.report.stats import TIMING_CLOCK, TIMING_ROUNDS
 from tests.benchmarks.interleave import interleaved_rounds
 from tests.benchmarks.presets import FEATURE_SETS, OneThread, preset, random_model
 
@@ -35,14 +36,18 @@ def test_timing_interleaved(benchmark, full_size_image, features):
     }
     with OneThread():
         rounds = benchmark.pedantic(
-            interleaved_rounds, args=(calls, TIMING_ROUNDS, SEED), rounds=1, iterations=1
+            interleaved_rounds,
+            args=(calls, TIMING_ROUNDS, SEED),
+            kwargs={"clock": getattr(time, TIMING_CLOCK)},
+            rounds=1,
+            iterations=1,
         )
     benchmark.extra_info.update(
         {
             "measure": "depth_map",
             "features": features,
             "interleaved_rounds": rounds,
-            "interleaved_clock": "process_time",
+            "interleaved_clock": TIMING_CLOCK,
             "interleave_seed": SEED,
         }
     )
