@@ -132,7 +132,7 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
     )
     print(
         f"prepare: {res['wall_s']:.1f} s against a GEMM floor of {floor:.1f} s "
-        f"({res['wall_s'] / floor:.2f} x); peak {res['peak_rss_gb']:.2f} GB"
+        f"({res['wall_s'] / floor:.2f} x); peak {res['peak_rss_gb']:.2f} GiB"
     )
     assert res["built"] > 0 and res["passes"], "prepare built nothing: was the Gram cache cold?"
     assert res["peak_rss_gb"] <= TARGET_PEAK_GB
