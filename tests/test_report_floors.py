@@ -42,7 +42,7 @@ def test_each_stage_beside_its_floor_and_target(tmp_path: Path) -> None:
     # 0.18 s x 800 passes / 2 cores = 72 s; 189 / 72 = 2.62
     assert "72.0: the GEMM of one image's per-row products (686 columns" in prep
     assert "0.180 s x 800 image passes / 2 cores" in prep and "on `data/x`" in prep
-    assert "| 2.62 " in prep and "<= 1.3 x" in prep and "peak RSS 2.50 GiB" in prep
+    assert "| 2.62 " in prep and "<= 1.3 x" in prep and "peak RSS 2.50 GB" in prep
     assert "`make bench-prepare`" in prep and "abcdef012345" in prep
     sweep = next(ln for ln in lines if "the papers' sweep" in ln)
     assert "65.0: one 646-feature run" in sweep and "| 2.40 " in sweep and "1234567890ab" in sweep

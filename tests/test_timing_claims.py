@@ -167,3 +167,49 @@ def test_table2_takes_every_time_from_one_run_or_names_each_source(tmp_path: Pat
     cells = t2.loc[t2["Parameter"] == "Computation time (s)", "Replicated (default)"].tolist()
     assert all("not timed with the others" in c for c in cells), cells
     assert any("test_depth_map[saxena_nb-default]" in c for c in cells)
+
+
+def _stamped(path: Path, rounds: dict[str, list[float]], stamp: str) -> Path:
+    f = _interleaved(path, rounds)
+    doc = json.loads(f.read_text())
+    doc["datetime"] = stamp
+    f.write_text(json.dumps(doc))
+    return f
+
+
+def test_the_newest_run_is_the_latest_instant_whatever_its_time_zone(tmp_path: Path) -> None:
+    # B's stamp reads later but is 30 minutes earlier; the two runs have different names
+    a = _stamped(tmp_path / "A.json", {"canny": _drifting(0.9), "saxena_nb": _drifting(1.0)},
+                 "2026-12-17T16:30:00+00:00")  # fmt: skip
+    doc = json.loads(a.read_text())
+    doc["benchmarks"][-1]["name"] = "test_timing_interleaved_other[default]"
+    a.write_text(json.dumps(doc))
+    _stamped(tmp_path / "B.json", {"canny": _drifting(1.5), "saxena_nb": _drifting(1.0)},
+             "2026-12-17T17:00:00+01:00")  # fmt: skip
+    run = tables.one_timing_run(load_benchmarks(tmp_path), ["canny", "saxena_nb"])
+    assert {b.file.name for b in run.values()} == {"A.json"}
+    assert _verdict(load_benchmarks(tmp_path), CANNY)[0] == SUPPORTED
+
+
+def test_the_sources_table_names_the_run_table2_and_the_claims_use(tmp_path: Path) -> None:
+    older = {"canny": _drifting(0.9), "saxena_nb": _drifting(1.0)}
+    a = _stamped(tmp_path / "A.json", older, "2026-12-17T16:00:00+00:00")
+    doc = json.loads(a.read_text())
+    doc["benchmarks"][-1]["name"] = "test_a_first_name[default]"  # sorts before the newer run
+    a.write_text(json.dumps(doc))
+    _stamped(tmp_path / "B.json", {"canny": _drifting(0.5), "saxena_nb": _drifting(1.0)},
+             "2026-12-17T17:00:00+00:00")  # fmt: skip
+    benches = load_benchmarks(tmp_path)
+    src = tables.timing_sources_table(benches, ["canny", "saxena_nb"], PUB)
+    assert set(src["File"]) == {"B.json"}
+
+
+def test_table2_says_when_its_times_are_not_the_rules_rounds(tmp_path: Path) -> None:
+    from replication.report.runs import RunSet
+
+    n = TIMING_ROUNDS // 2
+    f = _interleaved(tmp_path / "b.json", {"canny": _drifting(0.5, n), "saxena_nb": _drifting(1, n)},
+                     clock="perf_counter")  # fmt: skip
+    t2 = tables.table2(PUB, RunSet(tmp_path, []), load_benchmarks(f), "000", 0.1, ["default"])
+    cells = t2.loc[t2["Parameter"] == "Computation time (s)", "Replicated (default)"].tolist()
+    assert cells and all(f"{n} rounds of perf_counter" in c for c in cells), cells

@@ -461,7 +461,9 @@ def _timing_context(pub: Published, benches: list[Benchmark], main: RunSet) -> d
     cues = list(dict.fromkeys(c for p in pub.papers.values() for c in p["cues"]))
     stt = stage_timing_table(pub, main)
     return {
-        "sources": tables.markdown(tables.timing_sources_table(benches, cues)) if benches else None,
+        "sources": tables.markdown(tables.timing_sources_table(benches, cues, pub))
+        if benches
+        else None,
         "other": sorted({b.measure or "?" for b in benches if b.cue is None}),
         "stages": tables.markdown(stt) if len(stt.columns) > 1 else None,
     }
@@ -489,13 +491,15 @@ def _stages_context(stages: list[Benchmark]) -> dict[str, Any] | None:
         for b in stages
     ]
     total = sum(b.stats.get("median", 0.0) for b in stages)
-    rows.append({"Stage": "**total**", "Wall (s)": f"**{total:.1f}**", "CPU (s)": ""})
+    rows.append({"Stage": "**total of these**", "Wall (s)": f"**{total:.1f}**", "CPU (s)": ""})
     b0 = stages[0]
     return {
         "when": b0.datetime,
         "commit": _short_commit(b0),
         "cores": (b0.machine_info.get("cpu") or {}).get("count", "?"),
         "table": tables.markdown(pd.DataFrame(rows)),
+        # `make replicate` writes the report before its report stage is timed
+        "without_report": all(b.extra.get("stage") != "report" for b in stages),
     }
 
 
@@ -519,8 +523,8 @@ def _floors_table(benches: list[Benchmark]) -> str | None:
                 {
                     "What": f"prepare of `{x.get('experiments', '?')}`: features cached, normal "
                     f"equations cold, on `{x.get('dataset_root', '?')}` (peak RSS "
-                    f"{_seconds(x, 'peak_rss_gb', 2)} GiB, target <= "
-                    f"{x.get('target_peak_rss_gb', '?')} GiB)",
+                    f"{_seconds(x, 'peak_rss_gb', 2)} GB, target <= "
+                    f"{x.get('target_peak_rss_gb', '?')} GB)",
                     "Time (s)": _seconds(x, "prepare_s"),
                     "Floor (s)": f"{_seconds(x, 'gemm_floor_s')}: the GEMM of one image's "
                     f"per-row products ({x.get('width', '?')} columns, one core, batched "

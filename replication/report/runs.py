@@ -616,6 +616,8 @@ class Benchmark:
     rounds_s : tuple of float
         That variant's seconds per round, in round order (empty if not interleaved); ``stats``
         are computed from them.
+    timestamp : float
+        ``datetime`` as seconds since the epoch (what "newest" compares).
     """
 
     name: str
@@ -631,6 +633,7 @@ class Benchmark:
     extra: dict[str, Any] = field(default_factory=dict)
     interleaved: str | None = None
     rounds_s: tuple[float, ...] = ()
+    timestamp: float = 0.0
 
 
 def _file_time(path: Path, data: dict[str, Any]) -> tuple[float, str]:
@@ -735,6 +738,7 @@ def load_benchmarks(path: Path) -> list[Benchmark]:
                 commit_info=dict(data.get("commit_info") or {}),
                 features=str(extra.get("features") or DEFAULT_FEATURES),
                 extra=dict(extra),
+                timestamp=t,
             )
             entries = [bench]
             if "interleaved_rounds" in extra:

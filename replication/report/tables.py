@@ -263,14 +263,27 @@ def one_timing_run(
     Rounds pair, and medians compare, only within one run of the interleaved benchmark; the
     newest such run that holds all ``cues`` with feature set ``features``, else None.
     """
-    groups: dict[tuple[str, str, str], dict[str, Benchmark]] = {}
+    groups: dict[tuple[str, str, float], dict[str, Benchmark]] = {}
     for b in benchmarks:
         if b.interleaved is not None and b.features == features and b.cue in cues:
-            groups.setdefault((b.interleaved, str(b.file), b.datetime), {})[b.cue] = b
+            groups.setdefault((b.interleaved, str(b.file), b.timestamp), {})[b.cue] = b
     full = [(key, g) for key, g in groups.items() if set(g) == set(cues)]
     if not full:
         return None
     return max(full, key=lambda kg: kg[0][2])[1]
+
+
+def timed_cues(pub: Published, paper: str) -> list[str]:
+    """The variants whose computation time ``paper``'s Table 2 prints."""
+    return [c for c in pub.papers[paper]["cues"] if _entry(pub, paper, 2, "time_s", c) is not None]
+
+
+def paper_timings(
+    pub: Published, benchmarks: list[Benchmark], paper: str, features: str
+) -> dict[str, Benchmark] | None:
+    """The one interleaved timing run that Table 2 of ``paper`` and its speed claims both use:
+    :func:`one_timing_run` of the variants the table times."""
+    return one_timing_run(benchmarks, timed_cues(pub, paper), features)
 
 
 def _time_cells(
@@ -284,6 +297,9 @@ def _time_cells(
     if together is not None:
         b = together[cue]
         how = f"median, {b.measure}"
+        clock = b.extra.get("interleaved_clock")
+        if len(b.rounds_s) != TIMING_ROUNDS or clock != TIMING_CLOCK:
+            how += f", {len(b.rounds_s)} rounds of {clock or 'an unnamed clock'}"
     else:
         # no one run timed every variant of the paper: each cell names its own benchmark
         b = timing_for(benchmarks, cue, measure, features)
@@ -313,8 +329,7 @@ def table2(
     fsets = list(features or feature_sets(runs))
     sel = {fs: paper_runs(runs, fs) for fs in fsets}
     measures = {fs: timing_measure(benchmarks, info["cues"], fs) for fs in fsets}
-    timed = [c for c in info["cues"] if _entry(pub, paper, 2, "time_s", c) is not None]
-    together = {fs: one_timing_run(benchmarks, timed, fs) for fs in fsets}
+    together = {fs: paper_timings(pub, benchmarks, paper, fs) for fs in fsets}
     rows = []
     for cue in info["cues"]:
         label = pub.label(cue)
@@ -418,13 +433,22 @@ def largest_divergences(pub: Published, runs: RunSet, features: str, n: int = 5)
     return df.head(n).drop(columns="_key").reset_index(drop=True)
 
 
-def timing_sources_table(benchmarks: list[Benchmark], cues: Sequence[str]) -> pd.DataFrame:
-    """Which benchmark, file, machine and commit each variant's time comes from (all feature sets)."""
+def timing_sources_table(
+    benchmarks: list[Benchmark], cues: Sequence[str], pub: Published | None = None
+) -> pd.DataFrame:
+    """Which benchmark, file, machine and commit each variant's time comes from (all feature sets).
+
+    With ``pub``, a variant of a paper's Table 2 is shown from that paper's one interleaved run
+    (:func:`paper_timings`) when there is one: the measurement its table and claims use.
+    """
     rows = []
     fsets = sorted({b.features for b in benchmarks}, key=lambda f: (f != DEFAULT_FEATURES, f))
     for fs in fsets or [DEFAULT_FEATURES]:
+        used: dict[str, Benchmark] = {}
+        for paper in pub.papers if pub is not None else ():
+            used.update(paper_timings(pub, benchmarks, paper, fs) or {})
         for cue in cues:
-            b = timing_for(benchmarks, cue, None, fs)
+            b = used.get(cue) or timing_for(benchmarks, cue, None, fs)
             if b is None:
                 rows.append({"Variant": cue, "Features": fs, "Benchmark": MISSING})
                 continue
@@ -586,8 +610,8 @@ def _time_verdict(
     benchmarks: list[Benchmark], claim: Claim, pub: Published, features: str
 ) -> tuple[str, str]:
     cues = (claim.a, *claim.others)
-    found = one_timing_run(benchmarks, cues, features)
-    if found is None:
+    found = paper_timings(pub, benchmarks, claim.paper, features)
+    if found is None or not set(cues) <= set(found):
         have = {c: timing_for(benchmarks, c, None, features) for c in cues}
         shown = ", ".join(
             f"{pub.label(c)}: {'interleaved' if b and b.interleaved else b.name if b else 'none'}"

@@ -14,7 +14,8 @@ default data set (both feature sets). In one run it measures
 ``extra_info``: ``{"measure": "prepare", "prepare_s", "gemm_floor_s", "ratio", "target_ratio",
 "peak_rss_gb", "target_peak_rss_gb", "gemm_image_s", "passes", "cores", "width", "n_rows",
 "experiments"}`` (``gemm_image_s``: one image, all rows, one core; ``passes``: images per pass).
-Targets: ratio <= 1.3, peak <= 3 GB. Skipped unless ``STUDY=1``.
+Targets: ratio <= 1.3, peak <= 3 GB (10^9 bytes; ``ru_maxrss`` is in KiB). Skipped unless
+``STUDY=1``.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ PREPARE_SCRIPT = textwrap.dedent(
     s = prepare(cfgs, progress=False)
     print(json.dumps({
         "wall_s": time.perf_counter() - t,
-        "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+        "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e9,
         "built": s.built, "passes": s.passes,
     }))
     """
@@ -132,7 +133,7 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
     )
     print(
         f"prepare: {res['wall_s']:.1f} s against a GEMM floor of {floor:.1f} s "
-        f"({res['wall_s'] / floor:.2f} x); peak {res['peak_rss_gb']:.2f} GiB"
+        f"({res['wall_s'] / floor:.2f} x); peak {res['peak_rss_gb']:.2f} GB"
     )
     assert res["built"] > 0 and res["passes"], "prepare built nothing: was the Gram cache cold?"
     assert res["peak_rss_gb"] <= TARGET_PEAK_GB
