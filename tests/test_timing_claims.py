@@ -136,9 +136,9 @@ def test_malformed_rounds_name_the_file(tmp_path: Path, rounds, message: str) ->
 @pytest.mark.parametrize(
     ("n", "clock", "why"),
     [
-        (TIMING_ROUNDS // 2, TIMING_CLOCK, f"{TIMING_ROUNDS // 2} rounds"),
-        (TIMING_ROUNDS, "perf_counter", "timed with perf_counter"),
-        (TIMING_ROUNDS, None, "an unnamed clock"),
+        (TIMING_ROUNDS // 2, TIMING_CLOCK, f"{TIMING_ROUNDS // 2} rounds of {TIMING_CLOCK}"),
+        (TIMING_ROUNDS, "perf_counter", f"{TIMING_ROUNDS} rounds of perf_counter"),
+        (TIMING_ROUNDS, None, "rounds of an unnamed clock"),
     ],
 )
 def test_rounds_the_rule_does_not_describe_decide_nothing(tmp_path: Path, n, clock, why) -> None:

@@ -273,6 +273,15 @@ def one_timing_run(
     return max(full, key=lambda kg: kg[0][2])[1]
 
 
+def off_timing_rule(b: Benchmark) -> str | None:
+    """How an interleaved timing departs from the rule (``"20 rounds of perf_counter"``): rounds
+    other than :data:`TIMING_ROUNDS` or a clock other than :data:`TIMING_CLOCK`; else None."""
+    clock = b.extra.get("interleaved_clock")
+    if len(b.rounds_s) == TIMING_ROUNDS and clock == TIMING_CLOCK:
+        return None
+    return f"{len(b.rounds_s)} rounds of {clock or 'an unnamed clock'}"
+
+
 def timed_cues(pub: Published, paper: str) -> list[str]:
     """The variants whose computation time ``paper``'s Table 2 prints."""
     return [c for c in pub.papers[paper]["cues"] if _entry(pub, paper, 2, "time_s", c) is not None]
@@ -296,10 +305,8 @@ def _time_cells(
 ) -> tuple[str, str, str]:
     if together is not None:
         b = together[cue]
-        how = f"median, {b.measure}"
-        clock = b.extra.get("interleaved_clock")
-        if len(b.rounds_s) != TIMING_ROUNDS or clock != TIMING_CLOCK:
-            how += f", {len(b.rounds_s)} rounds of {clock or 'an unnamed clock'}"
+        off = off_timing_rule(b)
+        how = f"median, {b.measure}" + (f", {off}" if off else "")
     else:
         # no one run timed every variant of the paper: each cell names its own benchmark
         b = timing_for(benchmarks, cue, measure, features)
@@ -622,12 +629,11 @@ def _time_verdict(
             f"benchmark run (found {shown}); `make bench-report` times them together"
         )
     a = found[claim.a]
-    n, clock = len(a.rounds_s), a.extra.get("interleaved_clock")
-    if n != TIMING_ROUNDS or clock != TIMING_CLOCK:
+    off = off_timing_rule(a)
+    if off:
         return INCONCLUSIVE, (
-            f"the interleaved timing ({a.file.name}) has {n} rounds timed with "
-            f"{clock or 'an unnamed clock'}; the rule needs {TIMING_ROUNDS} rounds of "
-            f"`time.{TIMING_CLOCK}` (rerun `make bench-report`)"
+            f"the interleaved timing ({a.file.name}) has {off}; the rule needs "
+            f"{TIMING_ROUNDS} rounds of `time.{TIMING_CLOCK}` (rerun `make bench-report`)"
         )
     comps = {
         o: compare_timing_rounds(a.rounds_s, found[o].rounds_s, seed=BOOTSTRAP_SEED)
