@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from replication.report.stats import (
     INCONCLUSIVE,
@@ -233,3 +235,30 @@ def test_paired_compare_images_clear_direction() -> None:
     assert few.n == 3 and few.direction == "unclear"
     none = paired_compare_images([], np.zeros(0), np.zeros(0))
     assert none.n == 0 and math.isnan(none.mean_diff) and none.direction == "unclear"
+
+
+# ---------------------------------------------------------------- interleaved timing properties
+
+_seconds = st.floats(min_value=1e-3, max_value=10.0, allow_nan=False)
+_rounds = st.lists(st.tuples(_seconds, _seconds, st.floats(0.2, 5.0)), min_size=1, max_size=60)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_rounds)
+def test_a_slow_spell_shared_by_a_round_never_changes_the_decision(rounds) -> None:
+    """Scaling both variants of a round by the same factor (the machine slowing down for that
+    round) leaves every per-round log difference, so the decision, as it was."""
+    a, b, slow = (np.array(x) for x in zip(*rounds, strict=True))
+    plain, drifted = compare_timing_rounds(a, b), compare_timing_rounds(a * slow, b * slow)
+    assert drifted.direction == plain.direction
+    assert drifted.ratio == pytest.approx(plain.ratio, rel=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_rounds)
+def test_swapping_the_variants_swaps_the_decision(rounds) -> None:
+    a, b, _ = (np.array(x) for x in zip(*rounds, strict=True))
+    flip = {"a<b": "a>b", "a>b": "a<b", "unclear": "unclear"}
+    ab, ba = compare_timing_rounds(a, b), compare_timing_rounds(b, a)
+    assert ba.direction == flip[ab.direction]
+    assert ab.ratio * ba.ratio == pytest.approx(1.0, rel=1e-9)
