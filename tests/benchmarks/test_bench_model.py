@@ -35,7 +35,7 @@ FIT_SCRIPT = textwrap.dedent(
     t = time.perf_counter()
     model = solve_rows(energy_row_statistics(energies, y, valid))
     wall = time.perf_counter() - t
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e9  # KiB -> GB
     print(json.dumps({"wall_s": wall, "peak_gb": peak, "n_features": model.n_features}))
     """
 )
