@@ -9,9 +9,7 @@ compare_timing_rounds` decides on those differences).
 
 The clock is the process's CPU time (``time.process_time``), not the wall clock: on one thread
 it equals the wall time of an idle machine, and time the process waits for a core held by
-another process (a test worker, a sweep job) does not count. On this machine, with two busy
-processes beside it, a depth map's wall time varied by 16-28 % from round to round, its CPU
-time by 9-13 %.
+another process (a test worker, a sweep job) does not count.
 """
 
 from __future__ import annotations

@@ -15,11 +15,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_limits
 
 from replication.features.cues import CUES, UNION
 from replication.features.energies import base_energies
-from tests.benchmarks.presets import GRID, preset
+from tests.benchmarks.presets import GRID, OneThread, preset
 
 SAMPLE = Path(__file__).resolve().parents[3] / "shared/data/make3d-sample/img-op36-p-251t000.jpg"
 ROUNDS = 5
@@ -27,11 +26,8 @@ ROUNDS = 5
 
 @pytest.fixture(scope="module")
 def one_thread():
-    prev = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    with threadpool_limits(1):
+    with OneThread():
         yield
-    cv2.setNumThreads(prev)
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from replication.features.cues import CUES, FeatureSettings
 from replication.features.layout import Layout
 from replication.model import solve_rows
 from replication.normal_equations import energy_row_statistics
-from tests.benchmarks.presets import GRID, random_model
+from tests.benchmarks.presets import GRID, OneThread, random_model
 
 # the fit, as a script: run in a subprocess so its peak memory is its own
 FIT_SCRIPT = textwrap.dedent(
@@ -88,15 +88,11 @@ def test_fit_peak_memory(benchmark):
 @pytest.mark.parametrize("cue", sorted(CUES))
 def test_depth_map(benchmark, cue, full_size_image):
     """One depth map: the variant's features at 3 scales + 55 per-row predictions, 1 thread."""
-    import cv2
-    from threadpoolctl import threadpool_limits
-
     from replication.predict import predict_depth
 
     settings = FeatureSettings()
     model = random_model(CUES[cue].banks, settings)
-    cv2.setNumThreads(1)
     benchmark.extra_info.update({"measure": "depth_map", "cue": cue})
-    with threadpool_limits(limits=1):
+    with OneThread():
         depth = benchmark(predict_depth, full_size_image, model)
     assert depth.shape == GRID and np.all(np.isfinite(depth))
