@@ -67,11 +67,13 @@ class Run:
     def progress(self) -> bool:
         return bool(self.cfg.get("progress", True))
 
-    def energies(self, dataset, stems) -> np.ndarray:
-        """Union base energies (N, S, R, C, B_union) of ``stems`` from the feature cache."""
-        from replication.features.cache import load_energies
+    def energies(self, dataset, stems):
+        """Union base energies of ``stems`` in the feature cache (computing what is missing),
+        read when used: a :class:`~replication.features.cache.CachedEnergies` of
+        (N, S, R, C, B_union)."""
+        from replication.features.cache import open_energies
 
-        return load_energies(
+        return open_energies(
             dataset,
             list(stems),
             self.settings,
@@ -223,17 +225,27 @@ def predict_test(run: Run, data: Data, model: RowModels) -> dict[str, np.ndarray
     dict
         ``pred``, ``depth`` (N, R, C) float32 metres and ``valid`` (N, R, C) bool.
     """
+    from replication.model import PREDICT_CHUNK
+
     test = list(data.split.test)
-    with run.timer("features_test"):
-        energies = run.energies(data.dataset, test) if run.layout.n_features else None
-    with run.timer("predict"):
-        if energies is None:
+    if not run.layout.n_features:
+        with run.timer("predict"):
             pred = model.predict_bias(len(test), data.dataset.grid_shape[1])
-        else:
-            pred = model.predict_energies(
-                energies, run.settings.scales, run.layout.base_index(run.union)
-            )
-        del energies
+    else:
+        with run.timer("features_test"):
+            energies = run.energies(data.dataset, test)
+        # a chunk of images at a time through one reused buffer: never every test image's
+        # union energies in memory (0.7 GB for 100 images), nor their pages faulted in anew
+        pred = np.empty((len(test), *data.dataset.grid_shape), np.float32)
+        buf = np.empty((min(PREDICT_CHUNK, len(test)), *energies.grid), np.float32)
+        base_index = run.layout.base_index(run.union)
+        for i0 in range(0, len(test), PREDICT_CHUNK):
+            i1 = min(i0 + PREDICT_CHUNK, len(test))
+            with run.timer("features_test"):
+                chunk = energies.images(i0, i1, buf)
+            with run.timer("predict"):
+                pred[i0:i1] = model.predict_energies(chunk, run.settings.scales, base_index)
+    with run.timer("predict"):
         pairs = [data.dataset.load_depth(s) for s in test]
         depth = np.stack([p[0] for p in pairs])
         valid = np.stack([p[1] for p in pairs])

@@ -32,7 +32,12 @@ from replication.atomic import save_npz
 from replication.errors import ModelError
 from replication.normal_equations import RowStatistics, inverse_target
 
-__all__ = ["RowModels", "solve_rows"]
+__all__ = ["PREDICT_CHUNK", "RowModels", "solve_rows"]
+
+#: Images predicted at once (:meth:`RowModels.predict_energies`): their float64 energies
+#: (~0.1 GB) are converted once. A caller that streams images reads them in chunks of this
+#: size, so each image's arithmetic is the same however many images there are.
+PREDICT_CHUNK = 8
 
 
 @dataclass
@@ -156,7 +161,7 @@ class RowModels:
             w5[s_in:, :, 4] = w_all[: n_r - s_in, b0 + down]
             w5s.append(w5)
         y = np.empty((n_img, n_r, n_c))
-        step = 8  # images per chunk: their float64 energies (~0.1 GB) are converted once
+        step = PREDICT_CHUNK
         for i in range(0, n_img, step):
             e = energies[i : i + step]
             # np.take: numpy's fancy indexing of a short last axis is ~4x slower

@@ -23,6 +23,8 @@ from replication.atomic import save_npz
 _CHUNK = 4096  # design rows per float32 GEMM in the reference path (tests/reference_model.py)
 _IMAGES_PER_CHUNK = 12  # images whose designs are assembled at once (one GEMM per image)
 _BAND_BYTES = 768 << 20  # energies read at once by split_statistics from a row-band source
+_WINDOW_BYTES = 512 << 20  # the row windows of all worker processes of a pass, together
+_PROCESS_MIN_IMAGES = 32  # fewer images: rows in threads (worker start-up would dominate)
 
 
 @dataclass
@@ -352,22 +354,61 @@ def _set_parts(p: _Pass, acc: np.ndarray, shift: np.ndarray, n_sets: int) -> lis
 _PART_FIELDS = ("n", "mean", "scale", "gram", "zty", "ybar", "yy")  # _finish's order
 
 
-class _Collect:
-    """Every set's statistics, written row by row into preallocated arrays (no stacked copy)."""
+def _part_shapes(n_rows: int, f: int) -> dict[str, tuple[tuple[int, ...], type]]:
+    """Shape and dtype of each :data:`_PART_FIELDS` array of one set."""
+    return {
+        "n": ((n_rows,), np.int64),
+        "mean": ((n_rows, f), np.float64),
+        "scale": ((n_rows, f), np.float64),
+        "gram": ((n_rows, f, f), np.float64),
+        "zty": ((n_rows, f), np.float64),
+        "ybar": ((n_rows,), np.float64),
+        "yy": ((n_rows,), np.float64),
+    }
 
-    def __init__(self, n_sets: int, n_rows: int, f: int):
-        self.sets = [
-            {
-                "n": np.zeros(n_rows, np.int64),
-                "mean": np.zeros((n_rows, f)),
-                "scale": np.ones((n_rows, f)),
-                "gram": np.zeros((n_rows, f, f)),
-                "zty": np.zeros((n_rows, f)),
-                "ybar": np.zeros(n_rows),
-                "yy": np.zeros(n_rows),
-            }
-            for _ in range(n_sets)
-        ]
+
+class _Collect:
+    """Every set's statistics, written row by row into preallocated arrays (no stacked copy):
+    in memory, or (``folder``) ``.npy`` files that worker processes open and fill
+    (:meth:`files`)."""
+
+    def __init__(self, n_sets: int, n_rows: int, f: int, folder: Path | None = None,
+                 mode: str = "w+"):  # fmt: skip
+        self.shape, self.folder = (n_sets, n_rows, f), folder
+        shapes = _part_shapes(n_rows, f)
+        if folder is None:
+            self.sets = [{k: np.zeros(*v) for k, v in shapes.items()} for _ in range(n_sets)]
+        else:
+            self.sets = [
+                {
+                    k: np.lib.format.open_memmap(
+                        Path(folder) / f"{i}-{k}.npy", mode, *v[::-1] if mode == "w+" else ()
+                    )
+                    for k, v in shapes.items()
+                }
+                for i in range(n_sets)
+            ]
+        if mode == "w+":
+            for d in self.sets:
+                d["scale"][...] = 1.0
+
+    def files(self, mode: str) -> _Collect:
+        """The same ``.npy`` files opened again (e.g. ``"r+"`` in a worker, ``"r"`` after)."""
+        return _Collect(*self.shape, folder=self.folder, mode=mode)
+
+    def __getstate__(self):  # a worker gets the file names, never the arrays
+        if self.folder is None:
+            raise TypeError("an in-memory _Collect is not sent to other processes")
+        return {"shape": self.shape, "folder": self.folder}
+
+    def __setstate__(self, state):
+        self.shape, self.folder, self.sets = state["shape"], state["folder"], None
+
+    def flush(self) -> None:
+        for d in self.sets:
+            for a in d.values():
+                if isinstance(a, np.memmap):
+                    a.flush()
 
     def put(self, r: int, parts: list[tuple]) -> None:
         for d, part in zip(self.sets, parts, strict=True):
@@ -387,6 +428,64 @@ class _Collect:
             ymin[empty], ymax[empty] = np.nan, np.nan
             out.append(RowStatistics(**d, ymin=ymin, ymax=ymax))
         return out
+
+
+def _fill_rows(p: _Pass, src, rows: tuple[int, int], out: _Collect, window_bytes: int) -> None:
+    """A worker process's part of a pass: grid rows ``[r0, r1)`` into ``out``'s files.
+
+    The rows are taken in order through a :class:`~replication.features.context.RowWindow` of
+    about ``window_bytes``; the arithmetic of every row is that of the in-process path.
+    """
+    from types import SimpleNamespace
+
+    from threadpoolctl import threadpool_limits
+
+    from replication.features import context
+
+    with threadpool_limits(limits=1):
+        window = src.window(p.scales, window_bytes)
+        band_ref = context.Band.whole(p.reference[None])
+        bufs = SimpleNamespace(
+            design=np.empty((p.step, src.shape[3], p.width), p.dtype),
+            prod=np.empty((p.width, p.width), p.dtype),
+        )
+        sets = out.files("r+")
+        n_sets = len(sets.sets)
+        for r in range(*rows):
+            window.advance(r)
+            acc, shift = _row_sums(p, window, band_ref, r, bufs)
+            sets.put(r, _set_parts(p, acc, shift, n_sets))
+        sets.flush()
+
+
+def _in_processes(p: _Pass, src, n_sets: int, n_proc: int, progress, window_bytes: int) -> _Collect:
+    """Every row's statistics, the rows split into ``n_proc`` contiguous spans, one worker
+    process each (joblib's loky) with a row window of ``window_bytes / n_proc``, writing into
+    ``.npy`` files in shared memory."""
+    import shutil
+    import tempfile
+
+    from joblib import Parallel, delayed
+
+    n_r = src.shape[2]
+    spans = [(int(a[0]), int(a[-1]) + 1) for a in np.array_split(np.arange(n_r), n_proc) if a.size]
+    shm = Path("/dev/shm")
+    folder = Path(tempfile.mkdtemp(prefix="replication-gram-", dir=shm if shm.is_dir() else None))
+    try:
+        out = _Collect(n_sets, n_r, p.n_features, folder)
+        budget = window_bytes // len(spans)
+        jobs = Parallel(n_jobs=len(spans), backend="loky", return_as="generator")
+        done = jobs(delayed(_fill_rows)(p, src, span, out, budget) for span in spans)
+
+        def rows():  # a span's rows count once its worker is done
+            for (r0, r1), _ in zip(spans, done, strict=True):
+                yield from range(r0, r1)
+
+        for _ in progress(rows()) if progress else rows():
+            pass
+        return out.files("r")  # the files stay mapped after their folder is gone
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _map_rows(fn, rows, n_threads: int):
@@ -410,6 +509,8 @@ def split_statistics(
     images_per_chunk: int = _IMAGES_PER_CHUNK,
     dtype: type = np.float32,
     band_bytes: int = _BAND_BYTES,
+    processes: int | None = None,
+    window_bytes: int = _WINDOW_BYTES,
 ) -> list[RowStatistics]:
     """Every row's normal equations for several training sets at once, in one pass.
 
@@ -444,7 +545,14 @@ def split_statistics(
         Precision of the per-image products (float32: twice as fast; they are summed in
         float64 either way). float64 serves to check identities without rounding noise.
     band_bytes : int
-        Energies read at once from a source that reads row bands (bytes).
+        Energies read at once from a source that reads row bands (bytes), in this process.
+    processes : int, optional
+        Worker processes for a source read from the cache (one per BLAS thread by default, for
+        at least 32 images); each takes a contiguous span of rows and reads them through a
+        row window (:class:`~replication.features.context.RowWindow`). The statistics are
+        the same whatever the number (bit for bit).
+    window_bytes : int
+        The row windows of all worker processes together (bytes).
 
     Returns
     -------
@@ -486,16 +594,25 @@ def split_statistics(
         context.column_means(ref[None], base_index), base_index, tuple(scales),
         col_means.shape[-1] * n_blocks(scales), step, dtype,
     )  # fmt: skip
-    out = _Collect(memberships.shape[0], n_r, p.n_features)
-    band_ref = context.Band.whole(ref[None])
-    local = threading.local()
-
     # The design assembly is single-threaded NumPy; the GEMM is BLAS. Rather than one row at a
     # time with a multi-threaded GEMM (cores idle during assembly), run as many rows at once as
-    # BLAS had threads, each with one-thread GEMMs (NumPy and BLAS release the GIL).
+    # BLAS had threads, each with one-thread GEMMs: in worker processes when the energies come
+    # from the cache (threads of one process sharing the rows ran barely faster than one
+    # thread: 33-34 s against 36-37 s for 150 images, while two processes ran as fast as one),
+    # else in threads (NumPy and BLAS release the GIL).
     from threadpoolctl import threadpool_info, threadpool_limits
 
     n_threads = max([q.get("num_threads", 1) for q in threadpool_info()] or [1])
+    n_proc = (n_threads if n_img >= _PROCESS_MIN_IMAGES else 1) if processes is None else processes
+    if hasattr(src, "window") and min(int(n_proc), n_r) > 1:
+        out = _in_processes(
+            p, src, memberships.shape[0], min(int(n_proc), n_r), progress, window_bytes
+        )
+        return out.result(target, valid, memberships)
+
+    out = _Collect(memberships.shape[0], n_r, p.n_features)
+    band_ref = context.Band.whole(ref[None])
+    local = threading.local()
 
     def one(band, r: int) -> int:
         if not hasattr(local, "design"):  # reused buffers, one set per thread

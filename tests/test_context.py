@@ -112,3 +112,53 @@ def test_errors():
         row_design(e, 0, scales=(1, 3))
     with pytest.raises(ConfigError):
         rows_design(e, 0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    n_rows=st.integers(4, 14),
+    scales=st.sampled_from([(1,), (1, 3), (1, 3, 9)]),
+    extra=st.lists(st.integers(0, 20), min_size=3, max_size=3),
+    seed=st.integers(0, 2**16),
+)
+def test_a_row_window_holds_what_each_design_reads(n_rows, scales, extra, seed):
+    """Rows taken in order: every design from the window equals the design from the whole
+    array; with 2 s + 1 slots each row of each scale is read once, with 3 at most 3 per row."""
+    from replication.features.context import RowWindow
+
+    rng = np.random.default_rng(seed)
+    energies = rng.random((3, len(scales), n_rows, 5, 2), dtype=np.float32)
+    cm = column_means(energies)
+    reads = []
+
+    def read(si, r, out):
+        reads.append((si, r))
+        out[...] = energies[:, si, r]
+
+    slots = [3 + e for e in extra[: len(scales)]]
+    window = RowWindow(3, 5, 2, scales, n_rows, read, slots)
+    for r in range(n_rows):
+        window.advance(r)
+        assert window.holds(r, scales)
+        np.testing.assert_array_equal(
+            rows_design(window, r, None, scales, cm), rows_design(energies, r, None, scales, cm)
+        )
+        part = window.images(1, 3)  # a chunk of images sees the same rows
+        np.testing.assert_array_equal(
+            rows_design(part, r, None, scales, cm[1:3]),
+            rows_design(energies[1:3], r, None, scales, cm[1:3]),
+        )
+    for si, s in enumerate(scales):
+        mine = [r for k, r in reads if k == si]
+        if window.slots[si] == min(2 * s + 1, n_rows):
+            assert sorted(mine) == list(range(n_rows))  # a rolling window: each row once
+        assert len(mine) <= 3 * n_rows
+    assert window.row_reads == len(reads)
+
+
+def test_a_row_window_clamps_its_slots():
+    from replication.features.context import RowWindow
+
+    w = RowWindow(1, 2, 1, (1, 3, 9), 12, lambda si, r, out: None, [1, 100, 5])
+    assert w.slots == [3, 7, 5]  # at least 3, at most 2 s + 1
+    assert RowWindow(1, 2, 1, (9,), 6, lambda si, r, out: None).slots == [6]  # at most R

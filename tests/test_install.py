@@ -74,6 +74,12 @@ def wheel(tmp_path_factory) -> Path:
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(REPO / name, src / name)
     shutil.copytree(PACKAGE, src / "replication", ignore=shutil.ignore_patterns("__pycache__"))
+    # the sweeper plugin, which Hydra finds only in its hydra_plugins namespace
+    shutil.copytree(
+        REPO / "hydra_plugins",
+        src / "hydra_plugins",
+        ignore=shutil.ignore_patterns("__pycache__"),
+    )
     dist = tmp / "dist"
     # the PEP 517 hook any front end calls (pip wheel adds ~5 s of its own start-up here)
     _run(
@@ -97,6 +103,8 @@ def test_wheel_holds_every_package_data_file(wheel):
         "replication/conf/hydra/launcher/local_parallel.yaml",
         "replication/data/test134_stems.txt",
         "replication/report/published.yaml",
+        "replication/conf/hydra/sweeper/covering.yaml",
+        "hydra_plugins/replication_sweeper/__init__.py",
     ):
         assert must in names, must
     missing = sorted(_data_files() - names)
@@ -174,4 +182,14 @@ def test_installed_wheel_runs_an_experiment_outside_the_checkout(wheel, tmp_path
     # no checkout, so no lock: provenance records its hash as None instead of failing
     prov = json.loads((out / "provenance.json").read_text())
     assert _find(prov, "lock_sha256") == [None], prov
+    # a sweep: Hydra finds the package's sweeper plugin in the installed wheel
+    sweep = tmp_path / "sweep"
+    _run(
+        [str(py), "-m", "replication.run", "-m", "hydra/launcher=basic", "dataset=make3d",
+         f"dataset.root={data}", "cue=haze,baseline", "split.n_train=8", "split.n_test=4",
+         f"cache_dir={tmp_path / 'cache'}", f"hydra.sweep.dir={sweep}", "workers=1",
+         "progress=false"],
+        cwd=work,
+    )  # fmt: skip
+    assert len(list(sweep.glob("*/metrics.json"))) == 2
     assert not (work / "outputs").exists() and not (work / ".cache").exists()

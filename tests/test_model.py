@@ -281,6 +281,37 @@ def test_statistics_read_from_the_cache_in_row_bands_equal_the_in_memory_pass(tm
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
+@pytest.mark.parametrize("window_bytes", [1, 1 << 30])  # 3 slots per scale; rolling windows
+def test_statistics_from_worker_processes_equal_one_process(tmp_path, window_bytes):
+    """Rows split over worker processes, each reading the cache through a row window, give the
+    statistics of one process, bit for bit, whatever the number of processes."""
+    from types import SimpleNamespace
+
+    from replication.features.cache import CachedEnergies
+    from replication.features.cues import FeatureSettings
+
+    rng = np.random.default_rng(11)
+    n, grid = 9, (11, 7)
+    energies = rng.random((n, 3, *grid, 36), dtype=np.float32) * 20 + 1
+    valid = rng.random((n, *grid)) > 0.2
+    y = rng.normal(2.0, 0.5, (n, *grid))
+    member = rng.random((3, n)) < 0.6
+    paths = []
+    for i in range(n):
+        paths.append(tmp_path / f"{i}.npy")
+        np.save(paths[-1], energies[i])
+    src = CachedEnergies(
+        SimpleNamespace(grid_shape=grid), [f"s{i}" for i in range(n)], FeatureSettings(), paths
+    )
+    kw = {"reference": energies[0], "images_per_chunk": 4, "window_bytes": window_bytes}
+    one = split_statistics(src, y, valid, member, processes=1, **kw)
+    for k in (2, 3):
+        many = split_statistics(src, y, valid, member, processes=k, **kw)
+        for a, b in zip(one, many, strict=True):
+            for name in ("n", "mean", "scale", "gram", "zty", "ybar", "yy", "ymin", "ymax"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
 @settings(max_examples=12, deadline=None)
 @given(
     n_rows=st.integers(4, 12),

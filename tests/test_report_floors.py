@@ -64,3 +64,11 @@ def test_the_template_shows_the_floors() -> None:
 
     text = resources.files("replication.report").joinpath("templates/report.md.j2").read_text()
     assert "{{ study.floors }}" in text
+
+
+def test_prepare_memory_with_its_workers_is_named_so(tmp_path: Path) -> None:
+    x = {**PREPARE, "peak_rss_gb": 2.9, "main_peak_rss_gb": 1.4}
+    _write(tmp_path / "prepare.json", _bench("test_prepare", x, 189.0))
+    table = _floors_table(load_benchmarks(tmp_path))
+    assert "peak memory with its worker processes 2.90 GB, main process RSS 1.40 GB" in table
+    assert "peak RSS" not in table

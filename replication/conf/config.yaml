@@ -8,6 +8,7 @@ defaults:
   - model: least_squares
   - split: random
   - override hydra/launcher: local_parallel
+  - override hydra/sweeper: covering
   - _self_
 
 # shared on-disk caches (feature energies per image, Gram matrices per split)

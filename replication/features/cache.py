@@ -297,6 +297,20 @@ class CachedEnergies:
         out = np.empty(self.grid, np.float32)
         return out if _read_into(self.paths[i], out) else self._repair(i)
 
+    def images(self, i0: int, i1: int, out: np.ndarray | None = None) -> np.ndarray:
+        """Images ``i0 .. i1 - 1``'s energies, float32 (i1 - i0, S, R, C, B), read into ``out``
+        (a reused buffer with at least ``i1 - i0`` images; default a new array)."""
+        k = i1 - i0
+        if out is None:
+            out = np.empty((k, *self.grid), np.float32)
+        elif out.shape[1:] != self.grid or out.shape[0] < k or out.dtype != np.float32:
+            raise ValueError(f"out must hold {k} images of {self.grid} float32, got {out.shape}")
+        out = out[:k]
+        for j, i in enumerate(range(i0, i1)):
+            if not _read_into(self.paths[i], out[j]):  # removed or damaged meanwhile
+                out[j] = self._repair(i)
+        return out
+
     def take(self, order) -> CachedEnergies:
         """The images in ``order`` (no energies are read)."""
         order = [int(i) for i in order]
@@ -340,6 +354,27 @@ class CachedEnergies:
                 if not _read_rows(path, self.grid, si, lo, parts[si][i]):
                     parts[si][i] = self._repair(i)[si, lo:hi]
         return Band(parts, [lo for lo, _ in spans], n_r)
+
+    def window(self, scales: Sequence[int], budget: int):
+        """A :class:`~replication.features.context.RowWindow` over these images, for grid rows
+        taken in order: a rolling window (each row read once) for as many scales as fit in
+        ``budget`` bytes, smallest scale first, 3 slots for the others."""
+        from replication.features.context import RowWindow
+
+        _, n_r, n_c, n_b = self.grid
+        row_bytes = max(1, len(self.stems) * n_c * n_b * 4)  # one row of one scale
+        slots = [3] * len(scales)
+        for si in sorted(range(len(scales)), key=lambda i: scales[i]):
+            wider = [*slots[:si], 2 * int(scales[si]) + 1, *slots[si + 1 :]]
+            if sum(wider) * row_bytes <= budget:
+                slots = wider
+
+        def read(si: int, r: int, out: np.ndarray) -> None:
+            for i, path in enumerate(self.paths):
+                if not _read_rows(path, self.grid, si, r, out[i]):
+                    out[i] = self._repair(i)[si, r]
+
+        return RowWindow(len(self.stems), n_c, n_b, scales, n_r, read, slots)
 
 
 def open_energies(

@@ -18,7 +18,7 @@ import numpy as np
 from replication.errors import ConfigError
 from replication.features.layout import N_COLUMN_BLOCKS, POSITIONS, n_blocks
 
-__all__ = ["Band", "band_rows", "column_means", "row_design", "rows_design"]
+__all__ = ["Band", "RowWindow", "band_rows", "column_means", "row_design", "rows_design"]
 
 DEFAULT_SCALES: tuple[int, ...] = (1, 3, 9)
 
@@ -88,6 +88,75 @@ class Band:
     def row(self, si: int, r: int) -> np.ndarray:
         """Grid row ``r`` of scale index ``si``: (N, C, B) view."""
         return self.parts[si][:, r - self.lo[si]]
+
+
+class RowWindow(Band):
+    """The rows of each scale that the designs of grid rows taken in order read, held in a few
+    slots and read as they are first needed.
+
+    The design of grid row r reads rows ``r - s``, ``r`` and ``r + s`` of scale s (clamped).
+    With ``2 s + 1`` slots a scale's rows form a rolling window and each is read once; with
+    fewer (at least 3) a row can be read again later, for less memory. A slot is reused for the
+    lowest row held that the current row does not read: rows only move down.
+
+    Parameters
+    ----------
+    n_images, n_cols, n_base : int
+        N, C and B of the energies.
+    scales : sequence of int
+    n_rows : int
+        Rows R of the whole grid.
+    read : callable
+        ``read(si, r, out)`` writes grid row ``r`` of scale index ``si`` of every image into
+        ``out`` (N, C, B) float32.
+    slots : sequence of int, optional
+        Slots per scale, each clamped to ``[3, 2 s + 1]`` and to R (default ``2 s + 1``).
+    """
+
+    def __init__(self, n_images: int, n_cols: int, n_base: int, scales, n_rows: int, read,
+                 slots=None):  # fmt: skip
+        self.scales = tuple(int(s) for s in scales)
+        want = [2 * s + 1 for s in self.scales] if slots is None else [int(k) for k in slots]
+        self.slots = [
+            min(max(k, 3), 2 * s + 1, int(n_rows)) for k, s in zip(want, self.scales, strict=True)
+        ]
+        parts = [np.empty((n_images, k, n_cols, n_base), np.float32) for k in self.slots]
+        super().__init__(parts, [0] * len(parts), n_rows)
+        self._read = read
+        self.where: list[dict[int, int]] = [{} for _ in parts]  # per scale: grid row -> slot
+        self.row_reads = 0  # rows read so far (one row of one scale of every image each)
+
+    def needs(self, row: int, si: int) -> set[int]:
+        """Rows of scale index ``si`` the design of grid row ``row`` reads."""
+        s, last = self.scales[si], self.n_rows - 1
+        return {max(row - s, 0), row, min(row + s, last)}
+
+    def advance(self, row: int) -> None:
+        """Read the rows the design of grid row ``row`` needs that no slot holds."""
+        for si in range(len(self.parts)):
+            need, where = self.needs(row, si), self.where[si]
+            for r in sorted(need - where.keys()):
+                if len(where) < self.slots[si]:
+                    slot = len(where)
+                else:  # the lowest row held that this row does not read
+                    old = min(k for k in where if k not in need)
+                    slot = where.pop(old)
+                self._read(si, r, self.parts[si][:, slot])
+                where[r] = slot
+                self.row_reads += 1
+
+    def images(self, i0: int, i1: int) -> RowWindow:
+        """Images ``i0 .. i1 - 1`` (views of the same slots)."""
+        view = object.__new__(RowWindow)
+        Band.__init__(view, [p[i0:i1] for p in self.parts], self.lo, self.n_rows)
+        view.scales, view.slots, view.where, view._read = self.scales, self.slots, self.where, None
+        return view
+
+    def holds(self, row: int, scales) -> bool:
+        return all(self.needs(row, si) <= self.where[si].keys() for si in range(len(self.parts)))
+
+    def row(self, si: int, r: int) -> np.ndarray:
+        return self.parts[si][:, self.where[si][r]]
 
 
 def column_means(energies: np.ndarray, base_index: np.ndarray | None = None) -> np.ndarray:

@@ -519,11 +519,17 @@ def _floors_table(benches: list[Benchmark]) -> str | None:
         x = b.extra
         if b.measure == "prepare":
             passes = sum(x.get("passes") or [])
+            # the memory of prepare and its worker processes together, when it was measured so
+            peak = (
+                f"peak memory with its worker processes {_seconds(x, 'peak_rss_gb', 2)} GB, "
+                f"main process RSS {_seconds(x, 'main_peak_rss_gb', 2)} GB"
+                if "main_peak_rss_gb" in x
+                else f"peak RSS {_seconds(x, 'peak_rss_gb', 2)} GB"
+            )
             rows.append(
                 {
                     "What": f"prepare of `{x.get('experiments', '?')}`: features cached, normal "
-                    f"equations cold, on `{x.get('dataset_root', '?')}` (peak RSS "
-                    f"{_seconds(x, 'peak_rss_gb', 2)} GB, target <= "
+                    f"equations cold, on `{x.get('dataset_root', '?')}` ({peak}, target <= "
                     f"{x.get('target_peak_rss_gb', '?')} GB)",
                     "Time (s)": _seconds(x, "prepare_s"),
                     "Floor (s)": f"{_seconds(x, 'gemm_floor_s')}: the GEMM of one image's "

@@ -9,17 +9,23 @@ default data set (both feature sets). In one run it measures
   :func:`replication.normal_equations.split_statistics` computes per image and row), times the
   images of every pass that reads energies, divided by the cores;
 - ``prepare`` itself (``replication.gram.prepare`` of make replicate's experiments) in its own
-  process, with an empty Gram cache: wall time and peak resident memory.
+  process, with an empty Gram cache and every other cache of the repository's ``.cache`` (the
+  features, the image scans) as ``make replicate`` finds them: wall time and peak memory.
+
+The peak memory is that of the whole process tree (prepare and the worker processes it
+starts), sampled every 0.1 s (:func:`tree_memory_bytes`: shared memory and libraries counted once);
+``main_peak_rss_gb`` is the main process's own peak RSS.
 
 ``extra_info``: ``{"measure": "prepare", "prepare_s", "gemm_floor_s", "ratio", "target_ratio",
-"peak_rss_gb", "target_peak_rss_gb", "gemm_image_s", "passes", "cores", "width", "n_rows",
-"experiments"}`` (``gemm_image_s``: one image, all rows, one core; ``passes``: images per pass).
-Targets: ratio <= 1.3, peak <= 3 GB (10^9 bytes; ``ru_maxrss`` is in KiB). Skipped unless
-``STUDY=1``.
+"peak_rss_gb", "main_peak_rss_gb", "target_peak_rss_gb", "gemm_image_s", "passes", "cores",
+"width", "n_rows", "experiments"}`` (``gemm_image_s``: one image, all rows, one core;
+``passes``: images per pass). Targets: ratio <= 1.3, peak <= 3 GB (10^9 bytes; ``ru_maxrss`` is
+in KiB). Skipped unless ``STUDY=1``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shlex
@@ -64,6 +70,43 @@ PREPARE_SCRIPT = textwrap.dedent(
 )
 
 
+def _descendants(pid: int) -> list[int]:
+    """``pid`` and every process below it (Linux ``/proc``)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            with contextlib.suppress(OSError):
+                todo += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _shmem_bytes() -> int:
+    """Shared memory in use on the machine (``/proc/meminfo`` ``Shmem``), bytes."""
+    for line in Path("/proc/meminfo").read_text().splitlines():
+        if line.startswith("Shmem:"):
+            return int(line.split()[1]) * 1024
+    return 0
+
+
+def tree_memory_bytes(pid: int, shmem_before: int) -> int:
+    """Memory of ``pid`` and its descendants now, bytes: every process's private pages
+    (``RssAnon``), the main process's file pages (``RssFile``: the workers map the same
+    libraries), and the shared memory they added (``Shmem`` now minus ``shmem_before``: the
+    statistics the workers write and the inputs joblib hands them, counted once however many
+    processes map them)."""
+    total = max(_shmem_bytes() - shmem_before, 0)
+    for p in _descendants(pid):
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("RssAnon:") or (p == pid and line.startswith("RssFile:")):
+                    total += int(line.split()[1]) * 1024
+        except OSError:  # the process ended meanwhile
+            pass
+    return total
+
+
 def gemm_image_seconds(width: int, n_cols: int, n_rows: int, rounds: int = 5) -> float:
     """One image's per-row products at ``width`` columns on one core: the floor's unit (s)."""
     from threadpoolctl import threadpool_limits
@@ -90,7 +133,10 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
         pytest.fail(f"{FEATURES}: no cached features; run `make prepare` first")
     cache = tmp_path / "cache"
     cache.mkdir()
-    (cache / "features").symlink_to(FEATURES, target_is_directory=True)
+    # every cache of make replicate's data stage (features, image scans) but the Grams
+    for sub in FEATURES.parent.iterdir():
+        if sub.is_dir() and sub.name != "gram":
+            (cache / sub.name).symlink_to(sub, target_is_directory=True)
     overrides = [
         f"+experiment={EXPERIMENTS}",
         *DATA_OVERRIDES,
@@ -99,11 +145,20 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
     ]
 
     def run() -> dict:
-        out = subprocess.run(
+        proc = subprocess.Popen(
             [sys.executable, "-c", PREPARE_SCRIPT, json.dumps(overrides)],
-            cwd=ROOT, capture_output=True, text=True, check=True,
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
-        return json.loads(out.stdout.strip().splitlines()[-1])
+        peak, shmem = 0, _shmem_bytes()
+        while proc.poll() is None:  # the whole process tree's memory, every 0.1 s
+            peak = max(peak, tree_memory_bytes(proc.pid, shmem))
+            time.sleep(0.1)
+        stdout, stderr = proc.communicate()
+        if proc.returncode:
+            raise RuntimeError(f"prepare failed ({proc.returncode}):\n{stderr}")
+        res = json.loads(stdout.strip().splitlines()[-1])
+        res["tree_peak_gb"] = peak / 1e9
+        return res
 
     res = benchmark.pedantic(run, rounds=1, iterations=1)
     cfg = compose_plain(DATA_OVERRIDES)
@@ -120,7 +175,8 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
             "gemm_floor_s": floor,
             "ratio": res["wall_s"] / floor,
             "target_ratio": TARGET_RATIO,
-            "peak_rss_gb": res["peak_rss_gb"],
+            "peak_rss_gb": res["tree_peak_gb"],
+            "main_peak_rss_gb": res["peak_rss_gb"],
             "target_peak_rss_gb": TARGET_PEAK_GB,
             "gemm_image_s": per_image,
             "passes": res["passes"],
@@ -133,7 +189,8 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
     )
     print(
         f"prepare: {res['wall_s']:.1f} s against a GEMM floor of {floor:.1f} s "
-        f"({res['wall_s'] / floor:.2f} x); peak {res['peak_rss_gb']:.2f} GB"
+        f"({res['wall_s'] / floor:.2f} x); peak {res['tree_peak_gb']:.2f} GB with its workers "
+        f"({res['peak_rss_gb']:.2f} GB RSS of the main process)"
     )
     assert res["built"] > 0 and res["passes"], "prepare built nothing: was the Gram cache cold?"
-    assert res["peak_rss_gb"] <= TARGET_PEAK_GB
+    assert res["tree_peak_gb"] <= TARGET_PEAK_GB
