@@ -306,7 +306,7 @@ def prepare(cfgs: list[dict], progress: bool = True) -> PrepareSummary:
         )
         for path, st in zip(todo, stats, strict=True):
             st.save(path)
-        del stats  # before the next pass: never two passes' statistics in memory
+        del stats, st  # before the next pass: never two passes' statistics in memory
         built += len(todo)
         images.setdefault(str(b["dataset"].root), set()).update(*todo.values())
         if b["base_index"] is None:

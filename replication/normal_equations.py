@@ -18,6 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+# loaded here, not where it is used: threadpool_limits only limits the BLAS libraries already
+# loaded when it is entered, and a dgemm on more threads than one rounds differently
+from scipy.linalg.blas import dgemm
+
 from replication.atomic import save_npz
 
 _CHUNK = 4096  # design rows per float32 GEMM in the reference path (tests/reference_model.py)
@@ -294,8 +298,6 @@ def _add_products(acc: np.ndarray, x, mu, m, a: np.ndarray, prod: np.ndarray) ->
     the float64 sum while it is still in cache. With ``c_j = u_j' 1`` (the ones column of the
     product) the offsets add ``a_j c_j' + c_j a_j' + n_j a_j a_j'``, exactly in float64.
     """
-    from scipy.linalg.blas import dgemm
-
     f1 = acc.shape[0] - 2  # the ones column
     c = np.empty((x.shape[0], acc.shape[0]))
     for j in range(x.shape[0]):
@@ -458,19 +460,23 @@ def _fill_rows(p: _Pass, src, rows: tuple[int, int], out: _Collect, window_bytes
         sets.flush()
 
 
-def _in_processes(p: _Pass, src, n_sets: int, n_proc: int, progress, window_bytes: int) -> _Collect:
+def _in_processes(
+    p: _Pass, src, n_sets: int, n_proc: int, progress, window_bytes: int, where: str
+) -> _Collect:
     """Every row's statistics, the rows split into ``n_proc`` contiguous spans, one worker
-    process each (joblib's loky) with a row window of ``window_bytes / n_proc``, writing into
-    ``.npy`` files in shared memory."""
+    process each (joblib's loky) with a row window of ``window_bytes / n_proc`` (but at least 3
+    rows per scale), writing into ``.npy`` files in the folder ``where``."""
     import shutil
     import tempfile
 
     from joblib import Parallel, delayed
+    from joblib.externals.loky.backend import resource_tracker
 
     n_r = src.shape[2]
     spans = [(int(a[0]), int(a[-1]) + 1) for a in np.array_split(np.arange(n_r), n_proc) if a.size]
-    shm = Path("/dev/shm")
-    folder = Path(tempfile.mkdtemp(prefix="replication-gram-", dir=shm if shm.is_dir() else None))
+    folder = Path(tempfile.mkdtemp(prefix="replication-gram-", dir=where))
+    # removed by loky's resource tracker if this process dies before the finally below
+    resource_tracker.register(str(folder), "folder")
     try:
         out = _Collect(n_sets, n_r, p.n_features, folder)
         budget = window_bytes // len(spans)
@@ -486,6 +492,30 @@ def _in_processes(p: _Pass, src, n_sets: int, n_proc: int, progress, window_byte
         return out.files("r")  # the files stay mapped after their folder is gone
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+        resource_tracker.unregister(str(folder), "folder")
+
+
+def _statistics_folder(n_sets: int, n_rows: int, f: int) -> str | None:
+    """Where worker processes can write a pass's statistics: shared memory (``/dev/shm``) or
+    the temporary folder, whichever has room for them (and 10 % more); None if neither has."""
+    import shutil
+    import tempfile
+
+    need = (
+        1.1
+        * n_sets
+        * sum(
+            int(np.prod(shape)) * np.dtype(dt).itemsize
+            for shape, dt in _part_shapes(n_rows, f).values()
+        )
+    )
+    for d in ("/dev/shm", tempfile.gettempdir()):
+        try:
+            if Path(d).is_dir() and shutil.disk_usage(d).free >= need:
+                return d
+        except OSError:
+            continue
+    return None
 
 
 def _map_rows(fn, rows, n_threads: int):
@@ -549,10 +579,13 @@ def split_statistics(
     processes : int, optional
         Worker processes for a source read from the cache (one per BLAS thread by default, for
         at least 32 images); each takes a contiguous span of rows and reads them through a
-        row window (:class:`~replication.features.context.RowWindow`). The statistics are
-        the same whatever the number (bit for bit).
+        row window (:class:`~replication.features.context.RowWindow`), and writes its rows'
+        statistics into files in ``/dev/shm`` (or the temporary folder: the first with room;
+        with neither, the rows run in threads here). Every row's arithmetic is the same
+        whatever the number of processes, on one BLAS thread each.
     window_bytes : int
-        The row windows of all worker processes together (bytes).
+        The row windows of all worker processes together (bytes); each keeps at least 3 rows
+        per scale whatever its share.
 
     Returns
     -------
@@ -604,9 +637,10 @@ def split_statistics(
 
     n_threads = max([q.get("num_threads", 1) for q in threadpool_info()] or [1])
     n_proc = (n_threads if n_img >= _PROCESS_MIN_IMAGES else 1) if processes is None else processes
-    if hasattr(src, "window") and min(int(n_proc), n_r) > 1:
+    where = _statistics_folder(memberships.shape[0], n_r, p.n_features)
+    if hasattr(src, "window") and min(int(n_proc), n_r) > 1 and where is not None:
         out = _in_processes(
-            p, src, memberships.shape[0], min(int(n_proc), n_r), progress, window_bytes
+            p, src, memberships.shape[0], min(int(n_proc), n_r), progress, window_bytes, where
         )
         return out.result(target, valid, memberships)
 

@@ -312,6 +312,52 @@ def test_statistics_from_worker_processes_equal_one_process(tmp_path, window_byt
                 np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
+# in a fresh interpreter, as prepare runs: scipy's BLAS is loaded with the module, so every
+# pass (the first too) runs its float64 updates on one BLAS thread whatever OPENBLAS_NUM_THREADS
+_SAME_BITS = """
+import hashlib, sys
+from types import SimpleNamespace
+from pathlib import Path
+import numpy as np
+from replication.normal_equations import split_statistics
+from replication.features.cache import CachedEnergies
+from replication.features.cues import FeatureSettings
+
+tmp = Path(sys.argv[1])
+rng = np.random.default_rng(12)
+n, grid = 24, (4, 30)
+energies = rng.random((n, 3, *grid, 36), dtype=np.float32) * 20 + 1
+valid = rng.random((n, *grid)) > 0.1
+y = rng.normal(2.0, 0.5, (n, *grid))
+member = np.ones((2, n), bool)
+member[0, ::3] = False
+paths = []
+for i in range(n):
+    paths.append(tmp / f"{i}.npy")
+    np.save(paths[-1], energies[i])
+src = CachedEnergies(SimpleNamespace(grid_shape=grid), [f"s{i}" for i in range(n)],
+                     FeatureSettings(), paths)
+for k in (1, 1, 2):
+    st = split_statistics(src, y, valid, member, reference=energies[0], processes=k)
+    print(hashlib.sha256(b"".join(s.gram.tobytes() + s.zty.tobytes() for s in st)).hexdigest())
+"""
+
+
+def test_every_pass_has_the_same_bits_with_several_blas_threads(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
+    res = subprocess.run(
+        [sys.executable, "-c", _SAME_BITS, str(tmp_path)],
+        capture_output=True, text=True, env=env, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    hashes = res.stdout.split()
+    assert len(hashes) == 3 and len(set(hashes)) == 1, hashes
+
+
 @settings(max_examples=12, deadline=None)
 @given(
     n_rows=st.integers(4, 12),

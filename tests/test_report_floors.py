@@ -71,4 +71,9 @@ def test_prepare_memory_with_its_workers_is_named_so(tmp_path: Path) -> None:
     _write(tmp_path / "prepare.json", _bench("test_prepare", x, 189.0))
     table = _floors_table(load_benchmarks(tmp_path))
     assert "peak memory with its worker processes 2.90 GB, main process RSS 1.40 GB" in table
-    assert "peak RSS" not in table
+    assert "peak RSS" not in table and "over its target" not in table
+    x["peak_rss_gb"] = 3.04
+    _write(tmp_path / "prepare.json", _bench("test_prepare", x, 189.0))
+    assert "3.04 GB, main process RSS 1.40 GB (**over its target**)" in _floors_table(
+        load_benchmarks(tmp_path)
+    )

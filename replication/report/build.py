@@ -526,6 +526,8 @@ def _floors_table(benches: list[Benchmark]) -> str | None:
                 if "main_peak_rss_gb" in x
                 else f"peak RSS {_seconds(x, 'peak_rss_gb', 2)} GB"
             )
+            over = x.get("peak_rss_gb", 0) > x.get("target_peak_rss_gb", float("inf"))
+            peak += " (**over its target**)" if over else ""
             rows.append(
                 {
                     "What": f"prepare of `{x.get('experiments', '?')}`: features cached, normal "
