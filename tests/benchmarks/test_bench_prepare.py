@@ -18,7 +18,7 @@ starts), sampled every 0.1 s (:func:`tree_memory_bytes`: shared memory and libra
 
 ``extra_info``: ``{"measure": "prepare", "prepare_s", "gemm_floor_s", "ratio", "target_ratio",
 "peak_rss_gb", "main_peak_rss_gb", "target_peak_rss_gb", "gemm_image_s", "passes", "cores",
-"width", "n_rows", "experiments"}`` (``gemm_image_s``: one image, all rows, one core;
+"width", "n_rows", "experiments", "dataset_root"}`` (``gemm_image_s``: one image, all rows, one core;
 ``passes``: images per pass). Targets: ratio <= 1.3, peak <= 3 GB (10^9 bytes; ``ru_maxrss`` is
 in KiB). Skipped unless ``STUDY=1``.
 """
@@ -29,6 +29,7 @@ import contextlib
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -45,6 +46,7 @@ EXPERIMENTS = os.environ.get("PREPARE_EXPERIMENTS", "all_variants,make3d_code,te
 DATA_OVERRIDES = shlex.split(os.environ.get("BENCH_OVERRIDES", ""))
 TARGET_RATIO = 1.3
 TARGET_PEAK_GB = 3.0
+SHM_NEEDED = 4e9  # a pass's statistics (6 sets x 55 rows x 686^2 float64 = 1.24 GB), with room
 
 pytestmark = pytest.mark.skipif(
     os.environ.get("STUDY") != "1", reason="the prepare benchmark runs with STUDY=1"
@@ -131,6 +133,10 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
 
     if not FEATURES.is_dir() or not any(FEATURES.iterdir()):
         pytest.fail(f"{FEATURES}: no cached features; run `make prepare` first")
+    # the workers' statistics must go to shared memory, where the memory measure sees them
+    # (files in the temporary folder would count as page cache of no process)
+    if not Path("/dev/shm").is_dir() or shutil.disk_usage("/dev/shm").free < SHM_NEEDED:
+        pytest.skip(f"/dev/shm has less than {SHM_NEEDED / 1e9:.0f} GB free")
     cache = tmp_path / "cache"
     cache.mkdir()
     # every cache of make replicate's data stage (features, image scans) but the Grams
