@@ -248,20 +248,19 @@ def test_a_variant_solved_from_the_union_gram_equals_its_own_fit_in_float64():
     )
 
 
-def test_statistics_read_from_the_cache_in_row_bands_equal_the_in_memory_pass(tmp_path):
-    """Energies read a band of rows at a time from cache files give the same statistics as
-    every image's energies in memory (the same per-image float32 products)."""
+def _cached_problem(tmp_path, seed: int, n: int, grid: tuple[int, int]):
+    """Random union energies of ``n`` images written as cache files, their targets, validity and
+    3 training sets, and a :class:`CachedEnergies` over the files."""
     from types import SimpleNamespace
 
     from replication.features.cache import CachedEnergies
     from replication.features.cues import FeatureSettings
 
-    rng = np.random.default_rng(10)
-    n, grid = 11, (8, 9)
+    rng = np.random.default_rng(seed)
     energies = rng.random((n, 3, *grid, 36), dtype=np.float32) * 20 + 1
     valid = rng.random((n, *grid)) > 0.2
     y = rng.normal(2.0, 0.5, (n, *grid))
-    member = rng.random((3, n)) < 0.6  # not in group order: the source is reordered
+    member = rng.random((3, n)) < 0.6
     paths = []
     for i in range(n):
         paths.append(tmp_path / f"{i}.npy")
@@ -269,6 +268,16 @@ def test_statistics_read_from_the_cache_in_row_bands_equal_the_in_memory_pass(tm
     src = CachedEnergies(
         SimpleNamespace(grid_shape=grid), [f"s{i}" for i in range(n)], FeatureSettings(), paths
     )
+    return energies, valid, y, member, src
+
+
+def test_statistics_read_from_the_cache_in_row_bands_equal_the_in_memory_pass(tmp_path):
+    """Energies read a band of rows at a time from cache files give the same statistics as
+    every image's energies in memory (the same per-image float32 products)."""
+
+    n, grid = 11, (8, 9)
+    # member is not in group order: the source is reordered
+    energies, valid, y, member, src = _cached_problem(tmp_path, 10, n, grid)
     row_bytes = n * grid[1] * 36 * 4
     budget = row_bytes * (3 * 2 + 2 * (1 + 3 + 8))  # two rows per band, with their neighbours
     assert len(src.bands((1, 3, 9), budget)) == 4
@@ -285,24 +294,7 @@ def test_statistics_read_from_the_cache_in_row_bands_equal_the_in_memory_pass(tm
 def test_statistics_from_worker_processes_equal_one_process(tmp_path, window_bytes):
     """Rows split over worker processes, each reading the cache through a row window, give the
     statistics of one process, bit for bit, whatever the number of processes."""
-    from types import SimpleNamespace
-
-    from replication.features.cache import CachedEnergies
-    from replication.features.cues import FeatureSettings
-
-    rng = np.random.default_rng(11)
-    n, grid = 9, (11, 7)
-    energies = rng.random((n, 3, *grid, 36), dtype=np.float32) * 20 + 1
-    valid = rng.random((n, *grid)) > 0.2
-    y = rng.normal(2.0, 0.5, (n, *grid))
-    member = rng.random((3, n)) < 0.6
-    paths = []
-    for i in range(n):
-        paths.append(tmp_path / f"{i}.npy")
-        np.save(paths[-1], energies[i])
-    src = CachedEnergies(
-        SimpleNamespace(grid_shape=grid), [f"s{i}" for i in range(n)], FeatureSettings(), paths
-    )
+    energies, valid, y, member, src = _cached_problem(tmp_path, 11, 9, (11, 7))
     kw = {"reference": energies[0], "images_per_chunk": 4, "window_bytes": window_bytes}
     one = split_statistics(src, y, valid, member, processes=1, **kw)
     for k in (2, 3):
