@@ -151,15 +151,19 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
     ]
 
     def run() -> dict:
-        proc = subprocess.Popen(
-            [sys.executable, "-c", PREPARE_SCRIPT, json.dumps(overrides)],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
-        peak, shmem = 0, _shmem_bytes()
-        while proc.poll() is None:  # the whole process tree's memory, every 0.1 s
-            peak = max(peak, tree_memory_bytes(proc.pid, shmem))
-            time.sleep(0.1)
-        stdout, stderr = proc.communicate()
+        # output into files, not pipes: nobody reads a pipe while the loop below samples, and
+        # a full one would stall prepare
+        out_path, err_path = tmp_path / "prepare.out", tmp_path / "prepare.err"
+        with open(out_path, "w") as out, open(err_path, "w") as err:
+            proc = subprocess.Popen(
+                [sys.executable, "-c", PREPARE_SCRIPT, json.dumps(overrides)],
+                cwd=ROOT, stdout=out, stderr=err, text=True,
+            )  # fmt: skip
+            peak, shmem = 0, _shmem_bytes()
+            while proc.poll() is None:  # the whole process tree's memory, every 0.1 s
+                peak = max(peak, tree_memory_bytes(proc.pid, shmem))
+                time.sleep(0.1)
+        stdout, stderr = out_path.read_text(), err_path.read_text()
         if proc.returncode:
             raise RuntimeError(f"prepare failed ({proc.returncode}):\n{stderr}")
         res = json.loads(stdout.strip().splitlines()[-1])
