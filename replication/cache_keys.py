@@ -19,7 +19,7 @@ from typing import Any
 __all__ = ["GRAM_INDEPENDENT", "GRAM_VERSION", "KEY_GROUPS", "bucket_key", "gram_key", "leaves"]
 
 #: Bumped when the content or layout of a cached Gram changes (3: every pass's float64 updates
-#: on one BLAS thread, the first of a process too, so a cold Gram has the bits of a warm one).
+#: on one BLAS thread, the first pass of a process too, so it has the bits of the later ones).
 GRAM_VERSION = "3"
 #: Config groups whose leaves can shape what is cached.
 KEY_GROUPS = ("dataset", "features", "model", "split")

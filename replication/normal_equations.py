@@ -475,7 +475,8 @@ def _in_processes(
     n_r = src.shape[2]
     spans = [(int(a[0]), int(a[-1]) + 1) for a in np.array_split(np.arange(n_r), n_proc) if a.size]
     folder = Path(tempfile.mkdtemp(prefix="replication-gram-", dir=where))
-    # removed by loky's resource tracker if this process dies before the finally below
+    # removed by loky's resource tracker if this process dies before the finally below: after
+    # a SIGKILL, only once the orphaned workers have exited too (joblib's idle timeout, ~5 min)
     resource_tracker.register(str(folder), "folder")
     try:
         out = _Collect(n_sets, n_r, p.n_features, folder)
@@ -496,20 +497,18 @@ def _in_processes(
 
 
 def _statistics_folder(n_sets: int, n_rows: int, f: int) -> str | None:
-    """Where worker processes can write a pass's statistics: shared memory (``/dev/shm``) or
-    the temporary folder, whichever has room for them (and 10 % more); None if neither has."""
+    """Where worker processes can write a pass's statistics: shared memory (``/dev/shm``) if it
+    has room for them (and 10 % more), else the temporary folder if it has room for them twice
+    over (the Gram files saved from them may go to the same disk, and sparse files claim their
+    space only as they are written); None if neither has."""
     import shutil
     import tempfile
 
-    need = (
-        1.1
-        * n_sets
-        * sum(
-            int(np.prod(shape)) * np.dtype(dt).itemsize
-            for shape, dt in _part_shapes(n_rows, f).values()
-        )
+    size = n_sets * sum(
+        int(np.prod(shape)) * np.dtype(dt).itemsize
+        for shape, dt in _part_shapes(n_rows, f).values()
     )
-    for d in ("/dev/shm", tempfile.gettempdir()):
+    for d, need in (("/dev/shm", 1.1 * size), (tempfile.gettempdir(), 2.2 * size)):
         try:
             if Path(d).is_dir() and shutil.disk_usage(d).free >= need:
                 return d
@@ -631,18 +630,18 @@ def split_statistics(
     # time with a multi-threaded GEMM (cores idle during assembly), run as many rows at once as
     # BLAS had threads, each with one-thread GEMMs: in worker processes when the energies come
     # from the cache (threads of one process sharing the rows ran barely faster than one
-    # thread: 33-34 s against 36-37 s for 150 images, while two processes ran as fast as one),
-    # else in threads (NumPy and BLAS release the GIL).
+    # thread, each NumPy operation slower with the other thread busy), else in threads (NumPy
+    # and BLAS release the GIL).
     from threadpoolctl import threadpool_info, threadpool_limits
 
     n_threads = max([q.get("num_threads", 1) for q in threadpool_info()] or [1])
     n_proc = (n_threads if n_img >= _PROCESS_MIN_IMAGES else 1) if processes is None else processes
-    where = _statistics_folder(memberships.shape[0], n_r, p.n_features)
-    if hasattr(src, "window") and min(int(n_proc), n_r) > 1 and where is not None:
-        out = _in_processes(
-            p, src, memberships.shape[0], min(int(n_proc), n_r), progress, window_bytes, where
-        )
-        return out.result(target, valid, memberships)
+    n_proc = min(int(n_proc), n_r)
+    if hasattr(src, "window") and n_proc > 1:
+        where = _statistics_folder(memberships.shape[0], n_r, p.n_features)
+        if where is not None:
+            out = _in_processes(p, src, memberships.shape[0], n_proc, progress, window_bytes, where)
+            return out.result(target, valid, memberships)
 
     out = _Collect(memberships.shape[0], n_r, p.n_features)
     band_ref = context.Band.whole(ref[None])

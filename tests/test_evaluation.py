@@ -299,3 +299,40 @@ def test_make_replicate_runs_test134_for_both_feature_sets() -> None:
         got.add((cfg["features"].get("name", "default"), cfg["split"].get("protocol")))
     for fs in group_options("features"):
         assert (fs, "train400_test134") in got, fs
+
+
+def _script_errors(p, pred: np.ndarray, depth: np.ndarray) -> tuple[float, float, float]:
+    """A protocol's rel, log10, rms (m) as its script writes them: image by image, each map
+    resized alone, the kept pixels gathered, the three errors taken term by term."""
+    terms = []
+    for i in range(pred.shape[0]):
+        gt = quantize_uint16_minmax(depth[i]) if p.gt_quantize == "uint16_minmax" else depth[i]
+        gm, pm = imresize(gt, p.map_size, p.gt_resize), imresize(pred[i], p.map_size, p.pred_resize)
+        keep = np.ones(gm.shape, bool) if p.mask is None else (gm > p.mask[0]) & (gm < p.mask[1])
+        g, q = gm[keep], pm[keep]
+        terms.append((np.abs(g - q) / g, np.abs(np.log10(g) - np.log10(q)), (g - q) ** 2))
+    if p.pooling == "pixels":
+        rel, lg, sq = (np.concatenate([t[j] for t in terms]) for j in range(3))
+        return rel.mean(), lg.mean(), np.sqrt(sq.mean())
+    return tuple(np.mean([f(t) for t in terms]) for f in (
+        lambda t: t[0].mean(), lambda t: t[1].mean(), lambda t: np.sqrt(t[2].mean())))  # fmt: skip
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.sampled_from(sorted(PROTOCOLS)),
+    st.integers(1, 3),
+    st.tuples(st.integers(4, 9), st.integers(4, 9)),
+)
+def test_every_protocol_scores_as_its_script_does(seed, name, n, grid):
+    """The reused-buffer scorer equals the scripts' image-by-image arithmetic on random grids,
+    with depths beyond the C1 cap so that masks drop pixels."""
+    p = _proto(name, (grid[0] + 3, grid[1] + 5))
+    rng = np.random.default_rng(seed)
+    depth = rng.uniform(0.5, 90.0, (n, *grid))
+    pred = rng.uniform(0.5, 90.0, (n, *grid))
+    b = score_protocol(p, pred, depth)
+    assert (b["rel"], b["log10"], b["rms_m"]) == pytest.approx(
+        _script_errors(p, pred, depth), rel=1e-12, nan_ok=True
+    )

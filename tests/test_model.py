@@ -387,3 +387,32 @@ def test_any_row_bands_give_the_in_memory_statistics(n_rows, n_cols, scales, row
     for a, b in zip(whole, banded, strict=True):
         for name in ("n", "mean", "scale", "gram", "zty", "ybar", "yy", "ymin", "ymax"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_worker_statistics_go_where_there_is_room_for_them(tmp_path, monkeypatch):
+    # /dev/shm holds them with 10 % to spare; the temporary folder, whose disk may also take the
+    # Gram files saved from them, only with room for them twice over; else no folder (threads)
+    import shutil
+    import tempfile
+    from collections import namedtuple
+    from pathlib import Path
+
+    from replication import normal_equations as ne
+
+    size = 2 * sum(
+        int(np.prod(shape)) * np.dtype(dt).itemsize for shape, dt in ne._part_shapes(5, 7).values()
+    )
+    usage = namedtuple("usage", "total used free")
+    free = {}
+    monkeypatch.setattr(shutil, "disk_usage", lambda d: usage(0, 0, free[str(d)]))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    for shm, tmp, where in [
+        (1.1 * size, 0, "/dev/shm"),
+        (1.09 * size, 3 * size, str(tmp_path)),
+        (1.09 * size, 2.2 * size, str(tmp_path)),
+        (1.09 * size, 2.19 * size, None),
+    ]:
+        free.update({"/dev/shm": shm, str(tmp_path): tmp})
+        if where == "/dev/shm" and not Path("/dev/shm").is_dir():
+            continue
+        assert ne._statistics_folder(2, 5, 7) == where, (shm, tmp)

@@ -127,24 +127,104 @@ def quantize_uint16_minmax(d: np.ndarray) -> np.ndarray:
     return stored / 65535.0 * (hi - lo) + lo
 
 
-def _maps(
-    p: Protocol, pred: np.ndarray, depth: np.ndarray, resizers: dict[str, Resizer]
-) -> tuple[np.ndarray, np.ndarray]:
-    gt = quantize_uint16_minmax(depth) if p.gt_quantize == "uint16_minmax" else depth
-    return resizers[p.pred_resize](pred), resizers[p.gt_resize](gt)
+def _check_pred(pred: np.ndarray, depth: np.ndarray) -> None:
+    if pred.ndim != 3 or pred.shape != depth.shape:
+        raise ValueError(f"expected (N, R, C) pred and depth, got {pred.shape}, {depth.shape}")
+    if np.any(~(pred > 0)) or not np.all(np.isfinite(pred)):
+        raise ValueError("predicted depth must be finite and > 0 on every grid cell")
 
 
-def _sums(pred: np.ndarray, gt: np.ndarray, keep: np.ndarray | None) -> dict[str, float]:
-    """Sums of the three error terms over the kept pixels of one map, and their count."""
-    if keep is not None:
-        pred, gt = pred[keep], gt[keep]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return {
-            "n": float(gt.size),
-            "rel": float(np.sum(np.abs(gt - pred) / gt)),
-            "sq": float(np.sum((gt - pred) ** 2)),
-            "log10": float(np.sum(np.abs(np.log10(gt) - np.log10(pred)))),
+_LN10 = float(np.log(10.0))
+
+
+class _ImageScorer:
+    """One image's ground-truth map under a protocol and the sums of any prediction's errors
+    against it, in buffers reused from image to image (each fresh map-sized temporary would
+    fault in its pages again)."""
+
+    def __init__(self, p: Protocol, grid: tuple[int, int]):
+        self.p = p
+        self.resizers = {m: Resizer(grid, p.map_size, m) for m in {p.gt_resize, p.pred_resize}}
+        self.gm, self.log_gm, self.d, self.a, self.b = (np.empty(p.map_size) for _ in range(5))
+        self.drop = np.empty(p.map_size, bool)
+
+    def truth(self, depth: np.ndarray) -> None:
+        """Take image ``depth`` (R, C) as the ground truth the next :meth:`sums` score."""
+        p = self.p
+        gt = quantize_uint16_minmax(depth) if p.gt_quantize == "uint16_minmax" else depth
+        self.resizers[p.gt_resize](gt, out=self.gm)
+        if p.mask is not None:
+            lo, hi = p.mask
+            np.logical_not((self.gm > lo) & (self.gm < hi), out=self.drop)
+            self.n = float(self.drop.size - np.count_nonzero(self.drop))
+        else:
+            self.n = float(self.gm.size)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            np.log(self.gm, out=self.log_gm)
+
+    def sums(self, pred: np.ndarray) -> dict[str, float]:
+        """Sums over the kept pixels of ``|gt - pred| / gt``, ``(gt - pred)^2`` and
+        ``|log10 gt - log10 pred|`` for prediction ``pred`` (R, C), and their count."""
+        gm, d, a, b = self.gm, self.d, self.a, self.b
+        self.resizers[self.p.pred_resize](pred, out=b)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            np.subtract(gm, b, out=d)
+            np.log(b, out=b)
+            np.subtract(self.log_gm, b, out=b)  # ln(gt / pred); the sum is divided by ln 10
+            np.abs(b, out=b)
+            np.abs(d, out=a)
+            np.divide(a, gm, out=a)
+            np.multiply(d, d, out=d)
+        if self.p.mask is not None:  # where(), not a product: a dropped pixel may be inf or NaN
+            for t in (a, d, b):
+                np.copyto(t, 0.0, where=self.drop)
+        return {"n": self.n, "rel": float(a.sum()), "sq": float(d.sum()),
+                "log10": float(b.sum()) / _LN10}  # fmt: skip
+
+
+def _score(p: Protocol, preds: list[np.ndarray], depth: np.ndarray) -> list[dict[str, Any]]:
+    """:func:`score_protocol` of several predictions of the same ground truth (each ground-truth
+    map is resized, masked and its log taken once for all of them)."""
+    n, grid = depth.shape[0], depth.shape[1:]
+    out: dict[str, Any] = {
+        "label": p.label,
+        "criterion": p.criterion,
+        "map_size": list(p.map_size),
+        "grid_shape": list(grid),
+        "n_images": n,
+        "n_images_expected": p.expect_images,
+        "images_as_expected": None if p.expect_images is None else n == p.expect_images,
+    }
+    if grid[0] > p.map_size[0] or grid[1] > p.map_size[1]:
+        reason = (f"grid {grid[0]} x {grid[1]} is larger than the {p.map_size[0]} x "
+                  f"{p.map_size[1]} map on some axis: MATLAB would antialias, not implemented")  # fmt: skip
+        return [out | {"scored": False, "reason": reason, "n_pixels": 0,
+                       **{k: None for k in PROTOCOL_METRICS}} for _ in preds]  # fmt: skip
+    scorer = _ImageScorer(p, grid)
+    per_image: list[list[dict[str, float]]] = [[] for _ in preds]
+    for i in range(n):
+        scorer.truth(depth[i])
+        for k, pred in enumerate(preds):
+            per_image[k].append(scorer.sums(pred[i]))
+    return [out | _pooled(p, s) for s in per_image]
+
+
+def _pooled(p: Protocol, per_image: list[dict[str, float]]) -> dict[str, Any]:
+    """The protocol's three errors from the per-image sums (:meth:`_ImageScorer.sums`), pooled
+    by its rule."""
+    n_pix = sum(s["n"] for s in per_image)
+    if p.pooling == "pixels":
+        tot = {k: sum(s[k] for s in per_image) for k in ("rel", "sq", "log10")}
+        vals = {"rel": tot["rel"] / n_pix, "log10": tot["log10"] / n_pix,
+                "rms_m": float(np.sqrt(tot["sq"] / n_pix))} if n_pix else  \
+            {k: float("nan") for k in PROTOCOL_METRICS}  # fmt: skip
+    else:
+        vals = {
+            "rel": float(np.mean([s["rel"] / s["n"] for s in per_image])),
+            "log10": float(np.mean([s["log10"] / s["n"] for s in per_image])),
+            "rms_m": float(np.mean([np.sqrt(s["sq"] / s["n"]) for s in per_image])),
         }
+    return {"scored": True, "n_pixels": int(n_pix), **vals}
 
 
 def score_protocol(p: Protocol, pred: np.ndarray, depth: np.ndarray) -> dict[str, Any]:
@@ -169,44 +249,8 @@ def score_protocol(p: Protocol, pred: np.ndarray, depth: np.ndarray) -> dict[str
     """
     pred = np.asarray(pred, dtype=np.float64)
     depth = np.asarray(depth, dtype=np.float64)
-    if pred.ndim != 3 or pred.shape != depth.shape:
-        raise ValueError(f"expected (N, R, C) pred and depth, got {pred.shape}, {depth.shape}")
-    if np.any(~(pred > 0)) or not np.all(np.isfinite(pred)):
-        raise ValueError("predicted depth must be finite and > 0 on every grid cell")
-    n, grid = pred.shape[0], pred.shape[1:]
-    out: dict[str, Any] = {
-        "label": p.label,
-        "criterion": p.criterion,
-        "map_size": list(p.map_size),
-        "grid_shape": list(grid),
-        "n_images": n,
-        "n_images_expected": p.expect_images,
-        "images_as_expected": None if p.expect_images is None else n == p.expect_images,
-    }
-    if grid[0] > p.map_size[0] or grid[1] > p.map_size[1]:
-        reason = (f"grid {grid[0]} x {grid[1]} is larger than the {p.map_size[0]} x "
-                  f"{p.map_size[1]} map on some axis: MATLAB would antialias, not implemented")  # fmt: skip
-        return out | {"scored": False, "reason": reason, "n_pixels": 0,
-                      **{k: None for k in PROTOCOL_METRICS}}  # fmt: skip
-    resizers = {m: Resizer(grid, p.map_size, m) for m in {p.gt_resize, p.pred_resize}}
-    per_image = []
-    for i in range(n):
-        pm, gm = _maps(p, pred[i], depth[i], resizers)
-        keep = None if p.mask is None else (gm > p.mask[0]) & (gm < p.mask[1])
-        per_image.append(_sums(pm, gm, keep))
-    n_pix = sum(s["n"] for s in per_image)
-    if p.pooling == "pixels":
-        tot = {k: sum(s[k] for s in per_image) for k in ("rel", "sq", "log10")}
-        vals = {"rel": tot["rel"] / n_pix, "log10": tot["log10"] / n_pix,
-                "rms_m": float(np.sqrt(tot["sq"] / n_pix))} if n_pix else  \
-            {k: float("nan") for k in PROTOCOL_METRICS}  # fmt: skip
-    else:
-        vals = {
-            "rel": float(np.mean([s["rel"] / s["n"] for s in per_image])),
-            "log10": float(np.mean([s["log10"] / s["n"] for s in per_image])),
-            "rms_m": float(np.mean([np.sqrt(s["sq"] / s["n"]) for s in per_image])),
-        }
-    return out | {"scored": True, "n_pixels": int(n_pix), **vals}
+    _check_pred(pred, depth)
+    return _score(p, [pred], depth)[0]
 
 
 def score_protocols(
@@ -223,13 +267,15 @@ def score_protocols(
     protocols = load_protocols() if protocols is None else protocols
     depth = np.asarray(depth, dtype=np.float64)
     exact = bool(np.all(np.isfinite(depth)) and np.all(depth > 0))
+    pred = np.asarray(pred, dtype=np.float64)
+    _check_pred(pred, depth)
     out = {}
     for p in protocols:
-        block = score_protocol(p, pred, depth)
-        if exact and block["scored"]:
-            oracle = score_protocol(p, depth, depth)
-            block["oracle"] = {k: oracle[k] for k in PROTOCOL_METRICS}
-        else:
-            block["oracle"] = None
+        # the oracle is scored in the same pass over the ground-truth maps
+        blocks = _score(p, [pred, depth] if exact else [pred], depth)
+        block = blocks[0]
+        block["oracle"] = (
+            {k: blocks[1][k] for k in PROTOCOL_METRICS} if exact and block["scored"] else None
+        )
         out[p.name] = block
     return out

@@ -95,16 +95,22 @@ class Resizer:
         self.shape_in, self.shape_out, self.method = tuple(shape_in), tuple(shape_out), method
         self._rows = axis_weights(shape_in[0], shape_out[0], method)
         self._cols = axis_weights(shape_in[1], shape_out[1], method)
+        # 'nearest': the one input pixel each output pixel reads, per axis
+        self._pick_rows, self._pick_cols = self._rows.argmax(axis=1), self._cols.argmax(axis=1)
 
-    def __call__(self, a: np.ndarray) -> np.ndarray:
-        """Return the resized map, float64 of shape ``shape_out``."""
+    def __call__(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Return the resized map, float64 of shape ``shape_out`` (into ``out`` if given)."""
         a = np.asarray(a, dtype=np.float64)
         if a.shape != self.shape_in:
             raise ValueError(f"expected a {self.shape_in} map, got {a.shape}")
+        if out is None:
+            out = np.empty(self.shape_out)
         if self.method == "nearest":
             # index, not multiply: a non-finite input value must not spread to its neighbours
-            return a[np.ix_(self._rows.argmax(axis=1), self._cols.argmax(axis=1))]
-        return self._rows @ a @ self._cols.T
+            return np.take(np.take(a, self._pick_rows, axis=0), self._pick_cols, axis=1, out=out)
+        # columns first: the few grid rows are enlarged after, a quarter of the products of
+        # the other order for a 55 x 305 grid into a 460 x 345 map
+        return np.matmul(self._rows, a @ self._cols.T, out=out)
 
 
 def imresize(a: np.ndarray, shape_out: tuple[int, int], method: str) -> np.ndarray:
