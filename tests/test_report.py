@@ -774,3 +774,18 @@ def test_benchmark_measure_and_feature_set(tmp_path: Path) -> None:
     g = write_bench(tmp_path / "c.json", {"haze": 0.7}, features=MAKE3D_CODE, interleaved=False)
     (c,) = [x for x in load_benchmarks(g) if x.cue == "haze"]
     assert timing_for([b, c], "haze", features=MAKE3D_CODE) is c
+
+
+def test_test134_runs_have_their_own_stage_times(real: dict) -> None:
+    """The fixed-split runs' stage times (with the published protocols' scoring) are a table of
+    their own, read from their metrics.json, never mixed into the papers' protocol's."""
+    text = real["text"]
+    at = text.find("The same for the Train400 -> Test134 runs")
+    assert at != -1
+    table = text[at:].split("\n\n")[1]
+    (m,) = [m for m in raw_runs(real["runs"] / "default")
+            if m["split_seed"] is None and m["cue"] == "haze"]  # fmt: skip
+    (row,) = _lines(table, "Haze")
+    assert f"| {m['timing']['metrics_protocols']['wall_s']:.3g} " in row
+    papers = text[text.find("Wall time per stage of the runs themselves") : at]
+    assert "metrics_protocols" not in papers

@@ -456,11 +456,19 @@ def _test134_context(pub: Published, runs: RunSet) -> dict[str, Any] | None:
     }
 
 
-def _timing_context(pub: Published, benches: list[Benchmark], main: RunSet) -> dict[str, Any]:
-    """Where each time comes from, other benchmarks, and the runs' own stage times."""
+def _timing_context(
+    pub: Published, benches: list[Benchmark], main: RunSet, fixed: RunSet
+) -> dict[str, Any]:
+    """Where each time comes from, other benchmarks, and the runs' own stage times (the
+    papers' protocol, and the Train400 -> Test134 runs, which also score the published
+    protocols)."""
     cues = list(dict.fromkeys(c for p in pub.papers.values() for c in p["cues"]))
     stt = stage_timing_table(pub, main)
+    fixed_stt = stage_timing_table(pub, fixed) if fixed.runs else None
     return {
+        "stages_test134": tables.markdown(fixed_stt)
+        if fixed_stt is not None and len(fixed_stt.columns) > 1
+        else None,
         "sources": tables.markdown(tables.timing_sources_table(benches, cues, pub))
         if benches
         else None,
@@ -725,7 +733,9 @@ def report_context(
         "feature_sets_shown": ", ".join(f"`{f}`" for f in fsets),
         "papers": _papers_context(pub, runs, benches, tolerance, fsets),
         "test134": _test134_context(pub, runs),
-        "timing": _timing_context(pub, benches, main),
+        "timing": _timing_context(
+            pub, benches, main, runs.select(features=primary, protocol=tables.TEST134)
+        ),
         "study": _study_context(benches),
         "summary": _summary_context(pub, runs, primary),
         "claims": _claims_context(pub, runs, per_image, benches, fsets, sensitivity),
