@@ -179,27 +179,29 @@ bench-short: $(SETUP) ## every benchmark in a short mode (CI): few rounds, repor
 	  --benchmark-max-time=0.5 --benchmark-warmup=off
 
 # The report's timings: each feature set's interleaved depth-map rounds compare its variants with
-# one another only, in CPU seconds of one thread, so with two cores or more the two feature sets
-# are timed at once, one process each (the second into benchmarks-make3d_code.json)
+# one another only, in CPU seconds of one thread, so on two physical cores or more (hardware
+# threads of one core would share it) the two feature sets are timed at once, one process each
+# (benchmarks-default.json, benchmarks-make3d_code.json); the wall-clock ones (JPEG decode, union
+# features) run after them, alone (benchmarks.json)
 BENCH_REPORT := $(PY) -m pytest tests/benchmarks -q -o addopts="" -p no:cacheprovider --benchmark-only \
   --benchmark-min-rounds=5
-BENCH_SECOND := timing_interleaved and make3d_code
-CORES := $(shell nproc 2>/dev/null || echo 1)
+BENCH_WALL := jpeg_decode or bench_union
+PHYSICAL_CORES := $(shell lscpu -p=Core,Socket 2>/dev/null | grep -v '^\#' | sort -u | wc -l)
 bench-report: $(SETUP) ## only the timings the report shows (every variant's depth map in interleaved rounds, JPEG decode, union features)
 	@mkdir -p $(BENCH_DIR)
-	@rm -f $(BENCH_DIR)/benchmarks.json $(BENCH_DIR)/benchmarks-make3d_code.json
-ifeq ($(shell test $(CORES) -ge 2 && echo yes),yes)
+	@rm -f $(BENCH_DIR)/benchmarks.json $(BENCH_DIR)/benchmarks-default.json $(BENCH_DIR)/benchmarks-make3d_code.json
+ifeq ($(shell test 0$(PHYSICAL_CORES) -ge 2 && echo yes),yes)
 	@log=$(BENCH_DIR)/benchmarks-make3d_code.log; \
-	$(BENCH_REPORT) -k "$(BENCH_SECOND)" --benchmark-json=$(BENCH_DIR)/benchmarks-make3d_code.json \
-	  > $$log 2>&1 & second=$$!; \
-	$(BENCH_REPORT) -k "(timing_interleaved or jpeg_decode or bench_union) and not ($(BENCH_SECOND))" \
-	  --benchmark-json=$(BENCH_DIR)/benchmarks.json; rc=$$?; \
+	$(BENCH_REPORT) -k "timing_interleaved and make3d_code" \
+	  --benchmark-json=$(BENCH_DIR)/benchmarks-make3d_code.json > $$log 2>&1 & second=$$!; \
+	$(BENCH_REPORT) -k "timing_interleaved and not make3d_code" \
+	  --benchmark-json=$(BENCH_DIR)/benchmarks-default.json; rc=$$?; \
 	wait $$second; rc2=$$?; cat $$log; rm -f $$log; \
 	if [ $$rc2 -ne 0 ]; then echo "bench-report: the make3d_code timing failed ($$rc2)" >&2; fi; \
 	[ $$rc -eq 0 ] && [ $$rc2 -eq 0 ]
+	$(BENCH_REPORT) -k "$(BENCH_WALL)" --benchmark-json=$(BENCH_DIR)/benchmarks.json
 else
-	$(BENCH_REPORT) -k "timing_interleaved or jpeg_decode or bench_union" \
-	  --benchmark-json=$(BENCH_DIR)/benchmarks.json
+	$(BENCH_REPORT) -k "timing_interleaved or $(BENCH_WALL)" --benchmark-json=$(BENCH_DIR)/benchmarks.json
 endif
 
 bench-study: $(SETUP) ## the 30-run sweep vs one run, features cached, Grams cold (after `make prepare`); reports/benchmarks/study.json

@@ -789,3 +789,28 @@ def test_test134_runs_have_their_own_stage_times(real: dict) -> None:
     assert f"| {m['timing']['metrics_protocols']['wall_s']:.3g} " in row
     papers = text[text.find("Wall time per stage of the runs themselves") : at]
     assert "metrics_protocols" not in papers
+
+
+def test_timed_alongside_reads_when_each_timing_ran(tmp_path: Path) -> None:
+    """Two feature sets' interleaved timings that overlap in time are named alongside each
+    other (with the seconds they shared); one that ran after, alone; one without its times,
+    not recorded. Nothing is assumed from how the files were made."""
+    from replication.report.tables import timed_alongside
+
+    def timing(name: str, features: str | None, span: tuple[float, float] | None) -> list:
+        f = write_bench(tmp_path / f"{name}.json", MEDIANS, features=features)
+        doc = json.loads(f.read_text())
+        if span is not None:
+            (b,) = [b for b in doc["benchmarks"] if "interleaved_rounds" in b["extra_info"]]
+            b["extra_info"] |= {"started_unix": span[0], "ended_unix": span[1]}
+        f.write_text(json.dumps(doc))
+        return [b for b in load_benchmarks(f) if b.interleaved and b.cue == "haze"]
+
+    a = timing("a", None, (100.0, 130.0))
+    b = timing("b", MAKE3D_CODE, (102.0, 135.0))
+    assert timed_alongside(a[0], a + b) == f"the `{MAKE3D_CODE}` timing for 28 of its 30 s"
+    assert timed_alongside(b[0], a + b) == "the `default` timing for 28 of its 33 s"
+    later = timing("c", MAKE3D_CODE, (130.0, 160.0))
+    assert timed_alongside(a[0], a + later) == "alone"
+    unknown = timing("d", MAKE3D_CODE, None)
+    assert timed_alongside(unknown[0], a + unknown) == "not recorded"

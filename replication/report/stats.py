@@ -370,9 +370,7 @@ TIMING_RULE = (
     f"RMS claims with the round as the unit (at least {MIN_IMAGES} rounds, the bootstrap CI and "
     f"the sign test agreeing at {ALPHA:g}), and it says *a faster* or *b faster* only if all "
     f"rounds and each half of them ({TIMING_ROUNDS // 2} rounds, one after the other) decide "
-    "the same way; each feature set is timed in its own process, and `make bench-report` "
-    "times the two feature sets at the same time, one process per core, on a machine with two "
-    "cores or more (variants are compared within a feature set only)"
+    "the same way (variants are compared within one feature set's timing only)"
 )
 
 

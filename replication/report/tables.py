@@ -440,6 +440,38 @@ def largest_divergences(pub: Published, runs: RunSet, features: str, n: int = 5)
     return df.head(n).drop(columns="_key").reset_index(drop=True)
 
 
+def _interval(b: Benchmark) -> tuple[float, float] | None:
+    """When an interleaved timing ran (Unix seconds), if its benchmark recorded it."""
+    t0, t1 = b.extra.get("started_unix"), b.extra.get("ended_unix")
+    ok = all(isinstance(t, int | float) and not isinstance(t, bool) for t in (t0, t1))
+    return (float(t0), float(t1)) if ok and t0 <= t1 else None
+
+
+def timed_alongside(b: Benchmark, benchmarks: list[Benchmark]) -> str:
+    """What else was being timed while interleaved timing ``b`` ran, from the start and end
+    times the timings record: another interleaved timing (another process, so another core
+    when the machine has two) overlapping it, "alone", or "not recorded"."""
+    if b.interleaved is None:
+        return ""
+    mine = _interval(b)
+    if mine is None:
+        return "not recorded"
+    others = {}
+    for o in benchmarks:
+        span = _interval(o) if o.interleaved not in (None, b.interleaved) else None
+        if span is not None:
+            overlap = min(mine[1], span[1]) - max(mine[0], span[0])
+            if overlap > 0:
+                others[o.interleaved] = (o.features, overlap)
+    if not others:
+        return "alone"
+    length = mine[1] - mine[0]
+    return "; ".join(
+        f"the `{fs}` timing for {ov:.0f} of its {length:.0f} s"
+        for fs, ov in sorted(others.values())
+    )
+
+
 def timing_sources_table(
     benchmarks: list[Benchmark], cues: Sequence[str], pub: Published | None = None
 ) -> pd.DataFrame:
@@ -479,6 +511,7 @@ def timing_sources_table(
                     "Commit": f"{str(ci.get('id', '?'))[:10]}"
                     f"{' (dirty)' if ci.get('dirty') else ''}",
                     "When": b.datetime,
+                    "Timed alongside": timed_alongside(b, benchmarks),
                     "File": b.file.name,
                 }
             )

@@ -34,6 +34,7 @@ def test_timing_interleaved(benchmark, full_size_image, features):
         cue: partial(predict_depth, full_size_image, random_model(CUES[cue].banks, settings))
         for cue in TIMED
     }
+    started = time.time()
     with OneThread():
         rounds = benchmark.pedantic(
             interleaved_rounds,
@@ -49,6 +50,10 @@ def test_timing_interleaved(benchmark, full_size_image, features):
             "interleaved_rounds": rounds,
             "interleaved_clock": TIMING_CLOCK,
             "interleave_seed": SEED,
+            # when it ran (Unix seconds): the report says from these whether another feature
+            # set's timing ran at the same time (`make bench-report` on two cores or more)
+            "started_unix": started,
+            "ended_unix": time.time(),
         }
     )
     assert set(rounds) == set(TIMED)
