@@ -186,7 +186,10 @@ bench-short: $(SETUP) ## every benchmark in a short mode (CI): few rounds, repor
 BENCH_REPORT := $(PY) -m pytest tests/benchmarks -q -o addopts="" -p no:cacheprovider --benchmark-only \
   --benchmark-min-rounds=5
 BENCH_WALL := jpeg_decode or bench_union
-PHYSICAL_CORES := $(shell lscpu -p=Core,Socket 2>/dev/null | grep -v '^\#' | sort -u | wc -l)
+# physical cores among the CPUs this process may run on (a cpuset or taskset counts)
+PHYSICAL_CORES := $(shell $(PYTHON) -c 'import os; t = "/sys/devices/system/cpu/cpu%d/topology/"; \
+  print(len({tuple(open(t % c + f).read() for f in ("physical_package_id", "core_id")) \
+  for c in os.sched_getaffinity(0)}))' 2>/dev/null)
 bench-report: $(SETUP) ## only the timings the report shows (every variant's depth map in interleaved rounds, JPEG decode, union features)
 	@mkdir -p $(BENCH_DIR)
 	@rm -f $(BENCH_DIR)/benchmarks.json $(BENCH_DIR)/benchmarks-default.json $(BENCH_DIR)/benchmarks-make3d_code.json
@@ -194,9 +197,10 @@ ifeq ($(shell test 0$(PHYSICAL_CORES) -ge 2 && echo yes),yes)
 	@log=$(BENCH_DIR)/benchmarks-make3d_code.log; \
 	$(BENCH_REPORT) -k "timing_interleaved and make3d_code" \
 	  --benchmark-json=$(BENCH_DIR)/benchmarks-make3d_code.json > $$log 2>&1 & second=$$!; \
+	trap 'kill $$second 2>/dev/null' INT TERM EXIT; \
 	$(BENCH_REPORT) -k "timing_interleaved and not make3d_code" \
 	  --benchmark-json=$(BENCH_DIR)/benchmarks-default.json; rc=$$?; \
-	wait $$second; rc2=$$?; cat $$log; rm -f $$log; \
+	wait $$second; rc2=$$?; trap - INT TERM EXIT; cat $$log; rm -f $$log; \
 	if [ $$rc2 -ne 0 ]; then echo "bench-report: the make3d_code timing failed ($$rc2)" >&2; fi; \
 	[ $$rc -eq 0 ] && [ $$rc2 -eq 0 ]
 	$(BENCH_REPORT) -k "$(BENCH_WALL)" --benchmark-json=$(BENCH_DIR)/benchmarks.json

@@ -792,25 +792,57 @@ def test_test134_runs_have_their_own_stage_times(real: dict) -> None:
 
 
 def test_timed_alongside_reads_when_each_timing_ran(tmp_path: Path) -> None:
-    """Two feature sets' interleaved timings that overlap in time are named alongside each
-    other (with the seconds they shared); one that ran after, alone; one without its times,
-    not recorded. Nothing is assumed from how the files were made."""
-    from replication.report.tables import timed_alongside
+    """Interleaved timings that overlapped in time on one machine are named alongside each
+    other (with the file and the seconds they shared), also when a newer run replaced one of
+    them; one that ran after, or on another machine, or overlapped by less than a second, is
+    not; one without its times is "not recorded". CPU share is CPU over wall seconds."""
+    from replication.report.runs import timing_spans
+    from replication.report.tables import cpu_share, timed_alongside
 
-    def timing(name: str, features: str | None, span: tuple[float, float] | None) -> list:
-        f = write_bench(tmp_path / f"{name}.json", MEDIANS, features=features)
+    def timing(name, features, span, node="box", cpu=None):
+        f = write_bench(tmp_path / name / f"{name}.json", MEDIANS, features=features)
         doc = json.loads(f.read_text())
+        doc["machine_info"]["node"] = node
+        (b,) = [b for b in doc["benchmarks"] if "interleaved_rounds" in b["extra_info"]]
         if span is not None:
-            (b,) = [b for b in doc["benchmarks"] if "interleaved_rounds" in b["extra_info"]]
             b["extra_info"] |= {"started_unix": span[0], "ended_unix": span[1]}
+        if cpu is not None:
+            b["extra_info"]["cpu_s"] = cpu
         f.write_text(json.dumps(doc))
-        return [b for b in load_benchmarks(f) if b.interleaved and b.cue == "haze"]
+        return f
 
-    a = timing("a", None, (100.0, 130.0))
+    def shown(folder: Path, features: str):
+        (b,) = [b for b in load_benchmarks(folder) if b.interleaved and b.cue == "haze"
+                and b.features == features]  # fmt: skip
+        return b, timing_spans(folder)
+
+    def together(*files: Path) -> Path:
+        folder = tmp_path / "-".join(f.stem for f in files)
+        folder.mkdir()
+        for f in files:
+            (folder / f.name).write_text(f.read_text())
+        return folder
+
+    a = timing("a", None, (100.0, 130.0), cpu=29.7)
     b = timing("b", MAKE3D_CODE, (102.0, 135.0))
-    assert timed_alongside(a[0], a + b) == f"the `{MAKE3D_CODE}` timing for 28 of its 30 s"
-    assert timed_alongside(b[0], a + b) == "the `default` timing for 28 of its 33 s"
-    later = timing("c", MAKE3D_CODE, (130.0, 160.0))
-    assert timed_alongside(a[0], a + later) == "alone"
-    unknown = timing("d", MAKE3D_CODE, None)
-    assert timed_alongside(unknown[0], a + unknown) == "not recorded"
+    both = together(a, b)
+    assert timed_alongside(*shown(both, "default")) == (
+        f"the `{MAKE3D_CODE}` timing (b.json) for 28 of its 30 s")  # fmt: skip
+    assert (
+        timed_alongside(*shown(both, MAKE3D_CODE))
+        == "the `default` timing (a.json) for 28 of its 33 s"
+    )
+    assert cpu_share(shown(both, "default")[0]) == "0.99"
+    assert cpu_share(shown(both, MAKE3D_CODE)[0]) == ""
+    # a newer default timing replaces a's in the table, but b still ran alongside a
+    rerun = together(a, b, timing("c", None, (500.0, 530.0)))
+    assert (
+        timed_alongside(*shown(rerun, MAKE3D_CODE))
+        == "the `default` timing (a.json) for 28 of its 33 s"
+    )
+    assert timed_alongside(*shown(rerun, "default")) == "no other timing recorded"
+    for other in (timing("d", MAKE3D_CODE, (130.0, 160.0)), timing("e", MAKE3D_CODE, (129.5, 160.0)),
+                  timing("f", MAKE3D_CODE, (102.0, 135.0), node="ci-runner")):  # fmt: skip
+        assert timed_alongside(*shown(together(a, other), "default")) == "no other timing recorded"
+    assert timed_alongside(*shown(together(a, timing("g", MAKE3D_CODE, None)), MAKE3D_CODE)) == (
+        "not recorded")  # fmt: skip

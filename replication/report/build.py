@@ -14,7 +14,7 @@ import functools
 import os
 import re
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -32,9 +32,11 @@ from replication.report.runs import (
     TEST134,
     Benchmark,
     RunSet,
+    TimingSpan,
     load_benchmarks,
     load_runs,
     per_image_frame,
+    timing_spans,
 )
 
 if TYPE_CHECKING:  # written beside this module; only its result is passed in
@@ -457,7 +459,11 @@ def _test134_context(pub: Published, runs: RunSet) -> dict[str, Any] | None:
 
 
 def _timing_context(
-    pub: Published, benches: list[Benchmark], main: RunSet, fixed: RunSet
+    pub: Published,
+    benches: list[Benchmark],
+    main: RunSet,
+    fixed: RunSet,
+    spans: Sequence[TimingSpan] = (),
 ) -> dict[str, Any]:
     """Where each time comes from, other benchmarks, and the runs' own stage times (the
     papers' protocol, and the Train400 -> Test134 runs, which also score the published
@@ -469,7 +475,7 @@ def _timing_context(
         "stages_test134": tables.markdown(fixed_stt)
         if fixed_stt is not None and len(fixed_stt.columns) > 1
         else None,
-        "sources": tables.markdown(tables.timing_sources_table(benches, cues, pub))
+        "sources": tables.markdown(tables.timing_sources_table(benches, cues, pub, spans))
         if benches
         else None,
         "other": sorted({b.measure or "?" for b in benches if b.cue is None}),
@@ -687,6 +693,7 @@ def report_context(
     out: Path,
     draw_figures: bool = True,
     sensitivity: SensitivityResult | None = None,
+    spans: Sequence[TimingSpan] = (),
 ) -> dict[str, Any]:
     """Everything the template shows, computed: tables as markdown, numbers, short phrases.
 
@@ -734,7 +741,7 @@ def report_context(
         "papers": _papers_context(pub, runs, benches, tolerance, fsets),
         "test134": _test134_context(pub, runs),
         "timing": _timing_context(
-            pub, benches, main, runs.select(features=primary, protocol=tables.TEST134)
+            pub, benches, main, runs.select(features=primary, protocol=tables.TEST134), spans
         ),
         "study": _study_context(benches),
         "summary": _summary_context(pub, runs, primary),
@@ -789,12 +796,21 @@ def build_report(
     run_set = load_runs(Path(runs))
     pub = load_published()
     benches, no_folder = _load_benches(benchmarks, out)
+    where = Path(benchmarks) if benchmarks is not None else out.parent / "benchmarks"
+    spans = timing_spans(where) if benches else []
     if isinstance(sensitivity, str | Path):
         from replication.report.sensitivity import load_sensitivity
 
         sensitivity = load_sensitivity(Path(sensitivity), pub, out.parent, run_set, figures)
     context = report_context(
-        run_set, pub, benches, tolerance, out, draw_figures=figures, sensitivity=sensitivity
+        run_set,
+        pub,
+        benches,
+        tolerance,
+        out,
+        draw_figures=figures,
+        sensitivity=sensitivity,
+        spans=spans,
     )
     context["no_benchmarks_folder"] = no_folder
     context["elapsed"] = f"{time.perf_counter() - t0:.1f}"

@@ -635,6 +635,11 @@ class Benchmark:
     rounds_s: tuple[float, ...] = ()
     timestamp: float = 0.0
 
+    def span(self) -> tuple[float, float] | None:
+        """When its interleaved timing ran (``extra_info`` ``started_unix``, ``ended_unix``:
+        Unix seconds), if it recorded it."""
+        return _span(self.extra)
+
 
 def _file_time(path: Path, data: dict[str, Any]) -> tuple[float, str]:
     stamp = data.get("datetime")
@@ -691,6 +696,44 @@ def _interleaved(bench: Benchmark, rounds: Any, f: Path) -> list[Benchmark]:
             f"({', '.join(map(str, sorted(lengths)))}); interleaved rounds pair one to one"
         )
     return out
+
+
+@dataclass(frozen=True)
+class TimingSpan:
+    """When one interleaved timing ran (Unix seconds), on which machine, from which file."""
+
+    name: str
+    features: str
+    start: float
+    end: float
+    node: str | None
+    file: Path
+
+
+def _span(extra: dict) -> tuple[float, float] | None:
+    t0, t1 = extra.get("started_unix"), extra.get("ended_unix")
+    ok = all(isinstance(t, int | float) and not isinstance(t, bool) for t in (t0, t1))
+    return (float(t0), float(t1)) if ok and t0 <= t1 else None
+
+
+def timing_spans(path: Path) -> list[TimingSpan]:
+    """Every interleaved timing with recorded times in the benchmark file or folder ``path``,
+    also those :func:`load_benchmarks` leaves out for a newer one of the same name (one per
+    name and start time)."""
+    path = Path(path)
+    files = [path] if path.is_file() else sorted(path.rglob("*.json")) if path.is_dir() else []
+    out: dict[tuple[str, float], TimingSpan] = {}
+    for f in files:
+        data = _read_json(f)
+        node = (data.get("machine_info") or {}).get("node") if isinstance(data, dict) else None
+        for b in data.get("benchmarks", []) if isinstance(data, dict) else []:
+            extra = (b.get("extra_info") or {}) if isinstance(b, dict) else {}
+            span = _span(extra)
+            if "interleaved_rounds" in extra and span is not None:
+                key = (str(b.get("name")), span[0])
+                out.setdefault(key, TimingSpan(key[0], str(extra.get("features") or DEFAULT_FEATURES),
+                                               span[0], span[1], node, f))  # fmt: skip
+    return list(out.values())
 
 
 def load_benchmarks(path: Path) -> list[Benchmark]:

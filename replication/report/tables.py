@@ -29,6 +29,7 @@ from replication.report.runs import (
     Benchmark,
     Run,
     RunSet,
+    TimingSpan,
     env_mask,
     timing_for,
 )
@@ -440,40 +441,49 @@ def largest_divergences(pub: Published, runs: RunSet, features: str, n: int = 5)
     return df.head(n).drop(columns="_key").reset_index(drop=True)
 
 
-def _interval(b: Benchmark) -> tuple[float, float] | None:
-    """When an interleaved timing ran (Unix seconds), if its benchmark recorded it."""
-    t0, t1 = b.extra.get("started_unix"), b.extra.get("ended_unix")
-    ok = all(isinstance(t, int | float) and not isinstance(t, bool) for t in (t0, t1))
-    return (float(t0), float(t1)) if ok and t0 <= t1 else None
+#: Overlaps shorter than this are not counted (clock steps, back-to-back sessions).
+MIN_OVERLAP_S = 1.0
 
 
-def timed_alongside(b: Benchmark, benchmarks: list[Benchmark]) -> str:
-    """What else was being timed while interleaved timing ``b`` ran, from the start and end
-    times the timings record: another interleaved timing (another process, so another core
-    when the machine has two) overlapping it, "alone", or "not recorded"."""
+def timed_alongside(b: Benchmark, spans: Sequence[TimingSpan]) -> str:
+    """What else was being timed while interleaved timing ``b`` ran.
+
+    Read from the start and end times the timings record, against every interleaved timing
+    found (``spans``, :func:`replication.report.runs.timing_spans`: also those a newer run of
+    the same benchmark replaced) on the same machine: each other one that overlapped it by
+    :data:`MIN_OVERLAP_S` or more, with its file; "no other timing recorded"; "not recorded"
+    when ``b`` has no times; "" when ``b`` is not an interleaved timing.
+    """
     if b.interleaved is None:
         return ""
-    mine = _interval(b)
+    mine = b.span()
     if mine is None:
         return "not recorded"
-    others = {}
-    for o in benchmarks:
-        span = _interval(o) if o.interleaved not in (None, b.interleaved) else None
-        if span is not None:
-            overlap = min(mine[1], span[1]) - max(mine[0], span[0])
-            if overlap > 0:
-                others[o.interleaved] = (o.features, overlap)
-    if not others:
-        return "alone"
-    length = mine[1] - mine[0]
-    return "; ".join(
-        f"the `{fs}` timing for {ov:.0f} of its {length:.0f} s"
-        for fs, ov in sorted(others.values())
-    )
+    node = b.machine_info.get("node")
+    hits = []
+    for o in spans:
+        if (o.name, o.start) == (b.interleaved, mine[0]) or o.node != node:
+            continue
+        overlap = min(mine[1], o.end) - max(mine[0], o.start)
+        if overlap >= MIN_OVERLAP_S:
+            hits.append(f"the `{o.features}` timing ({o.file.name}) for {overlap:.0f} of its "
+                        f"{mine[1] - mine[0]:.0f} s")  # fmt: skip
+    return "; ".join(sorted(set(hits))) or "no other timing recorded"
+
+
+def cpu_share(b: Benchmark) -> str:
+    """CPU seconds over wall seconds of interleaved timing ``b`` (about 1: it had a core to
+    itself the whole time; well below 1: it waited for one); "" if not recorded."""
+    cpu, span = b.extra.get("cpu_s"), b.span()
+    ok = isinstance(cpu, int | float) and not isinstance(cpu, bool) and span is not None
+    return f"{cpu / (span[1] - span[0]):.2f}" if ok and span[1] > span[0] else ""
 
 
 def timing_sources_table(
-    benchmarks: list[Benchmark], cues: Sequence[str], pub: Published | None = None
+    benchmarks: list[Benchmark],
+    cues: Sequence[str],
+    pub: Published | None = None,
+    spans: Sequence[TimingSpan] = (),
 ) -> pd.DataFrame:
     """Which benchmark, file, machine and commit each variant's time comes from (all feature sets).
 
@@ -511,7 +521,8 @@ def timing_sources_table(
                     "Commit": f"{str(ci.get('id', '?'))[:10]}"
                     f"{' (dirty)' if ci.get('dirty') else ''}",
                     "When": b.datetime,
-                    "Timed alongside": timed_alongside(b, benchmarks),
+                    "CPU share": cpu_share(b),
+                    "Timed alongside": timed_alongside(b, spans),
                     "File": b.file.name,
                 }
             )

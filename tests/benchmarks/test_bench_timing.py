@@ -34,7 +34,7 @@ def test_timing_interleaved(benchmark, full_size_image, features):
         cue: partial(predict_depth, full_size_image, random_model(CUES[cue].banks, settings))
         for cue in TIMED
     }
-    started = time.time()
+    started, cpu = time.time(), time.process_time()
     with OneThread():
         rounds = benchmark.pedantic(
             interleaved_rounds,
@@ -50,10 +50,12 @@ def test_timing_interleaved(benchmark, full_size_image, features):
             "interleaved_rounds": rounds,
             "interleaved_clock": TIMING_CLOCK,
             "interleave_seed": SEED,
-            # when it ran (Unix seconds): the report says from these whether another feature
-            # set's timing ran at the same time (`make bench-report` on two cores or more)
+            # when it ran (Unix seconds) and its CPU seconds: the report says from these
+            # whether another timing ran at the same time (`make bench-report` on two physical
+            # cores or more), and whether this one had a core to itself
             "started_unix": started,
             "ended_unix": time.time(),
+            "cpu_s": time.process_time() - cpu,
         }
     )
     assert set(rounds) == set(TIMED)
