@@ -182,7 +182,8 @@ bench-short: $(SETUP) ## every benchmark in a short mode (CI): few rounds, repor
 # one another only, in CPU seconds of one thread, so on two physical cores or more (hardware
 # threads of one core would share it) the two feature sets are timed at once, one process each
 # (benchmarks-default.json, benchmarks-make3d_code.json); the wall-clock ones (JPEG decode, union
-# features) run after them, alone (benchmarks.json)
+# features) run after them, alone (benchmarks.json). Both timings run in the background so that
+# the shell, waiting, stops both at once on an interrupt or a TERM
 BENCH_REPORT := $(PY) -m pytest tests/benchmarks -q -o addopts="" -p no:cacheprovider --benchmark-only \
   --benchmark-min-rounds=5
 BENCH_WALL := jpeg_decode or bench_union
@@ -197,10 +198,11 @@ ifeq ($(shell test 0$(PHYSICAL_CORES) -ge 2 && echo yes),yes)
 	@log=$(BENCH_DIR)/benchmarks-make3d_code.log; \
 	$(BENCH_REPORT) -k "timing_interleaved and make3d_code" \
 	  --benchmark-json=$(BENCH_DIR)/benchmarks-make3d_code.json > $$log 2>&1 & second=$$!; \
-	trap 'kill $$second 2>/dev/null' INT TERM EXIT; \
 	$(BENCH_REPORT) -k "timing_interleaved and not make3d_code" \
-	  --benchmark-json=$(BENCH_DIR)/benchmarks-default.json; rc=$$?; \
-	wait $$second; rc2=$$?; trap - INT TERM EXIT; cat $$log; rm -f $$log; \
+	  --benchmark-json=$(BENCH_DIR)/benchmarks-default.json & first=$$!; \
+	trap 'kill $$first $$second 2>/dev/null; exit 130' INT; \
+	trap 'kill $$first $$second 2>/dev/null; exit 143' TERM; \
+	wait $$first; rc=$$?; wait $$second; rc2=$$?; trap - INT TERM; cat $$log; rm -f $$log; \
 	if [ $$rc2 -ne 0 ]; then echo "bench-report: the make3d_code timing failed ($$rc2)" >&2; fi; \
 	[ $$rc -eq 0 ] && [ $$rc2 -eq 0 ]
 	$(BENCH_REPORT) -k "$(BENCH_WALL)" --benchmark-json=$(BENCH_DIR)/benchmarks.json

@@ -827,18 +827,25 @@ def test_timed_alongside_reads_when_each_timing_ran(tmp_path: Path) -> None:
     b = timing("b", MAKE3D_CODE, (102.0, 135.0))
     both = together(a, b)
     assert timed_alongside(*shown(both, "default")) == (
-        f"the `{MAKE3D_CODE}` timing (b.json) for 28 of its 30 s")  # fmt: skip
+        f"the `{MAKE3D_CODE}` timing (b.json) for 28.0 of its 30.0 s")  # fmt: skip
     assert (
         timed_alongside(*shown(both, MAKE3D_CODE))
-        == "the `default` timing (a.json) for 28 of its 33 s"
+        == "the `default` timing (a.json) for 28.0 of its 33.0 s"
     )
     assert cpu_share(shown(both, "default")[0]) == "0.99"
-    assert cpu_share(shown(both, MAKE3D_CODE)[0]) == ""
+    assert cpu_share(shown(both, MAKE3D_CODE)[0]) == "not recorded"
+    # a caller that passes no spans gets those of the benchmarks it passes, not none
+    from replication.report.tables import timing_sources_table
+
+    kept = load_benchmarks(both)
+    cell = timing_sources_table(kept, ["haze"])["Timed alongside"].tolist()
+    assert cell == [f"the `{MAKE3D_CODE}` timing (b.json) for 28.0 of its 30.0 s",
+                    "the `default` timing (a.json) for 28.0 of its 33.0 s"]  # fmt: skip
     # a newer default timing replaces a's in the table, but b still ran alongside a
     rerun = together(a, b, timing("c", None, (500.0, 530.0)))
     assert (
         timed_alongside(*shown(rerun, MAKE3D_CODE))
-        == "the `default` timing (a.json) for 28 of its 33 s"
+        == "the `default` timing (a.json) for 28.0 of its 33.0 s"
     )
     assert timed_alongside(*shown(rerun, "default")) == "no other timing recorded"
     for other in (timing("d", MAKE3D_CODE, (130.0, 160.0)), timing("e", MAKE3D_CODE, (129.5, 160.0)),

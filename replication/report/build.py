@@ -463,7 +463,7 @@ def _timing_context(
     benches: list[Benchmark],
     main: RunSet,
     fixed: RunSet,
-    spans: Sequence[TimingSpan] = (),
+    spans: Sequence[TimingSpan] | None = None,
 ) -> dict[str, Any]:
     """Where each time comes from, other benchmarks, and the runs' own stage times (the
     papers' protocol, and the Train400 -> Test134 runs, which also score the published
@@ -693,7 +693,7 @@ def report_context(
     out: Path,
     draw_figures: bool = True,
     sensitivity: SensitivityResult | None = None,
-    spans: Sequence[TimingSpan] = (),
+    spans: Sequence[TimingSpan] | None = None,
 ) -> dict[str, Any]:
     """Everything the template shows, computed: tables as markdown, numbers, short phrases.
 

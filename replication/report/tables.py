@@ -466,30 +466,49 @@ def timed_alongside(b: Benchmark, spans: Sequence[TimingSpan]) -> str:
             continue
         overlap = min(mine[1], o.end) - max(mine[0], o.start)
         if overlap >= MIN_OVERLAP_S:
-            hits.append(f"the `{o.features}` timing ({o.file.name}) for {overlap:.0f} of its "
-                        f"{mine[1] - mine[0]:.0f} s")  # fmt: skip
+            hits.append(f"the `{o.features}` timing ({o.file.name}) for {overlap:.1f} of its "
+                        f"{mine[1] - mine[0]:.1f} s")  # fmt: skip
     return "; ".join(sorted(set(hits))) or "no other timing recorded"
 
 
 def cpu_share(b: Benchmark) -> str:
-    """CPU seconds over wall seconds of interleaved timing ``b`` (about 1: it had a core to
-    itself the whole time; well below 1: it waited for one); "" if not recorded."""
+    """CPU seconds over wall seconds of interleaved timing ``b`` (about 1: it had a CPU to
+    itself the whole time; well below 1: it waited for one); "not recorded" for an interleaved
+    timing without them; "" when ``b`` is not an interleaved timing."""
+    if b.interleaved is None:
+        return ""
     cpu, span = b.extra.get("cpu_s"), b.span()
     ok = isinstance(cpu, int | float) and not isinstance(cpu, bool) and span is not None
-    return f"{cpu / (span[1] - span[0]):.2f}" if ok and span[1] > span[0] else ""
+    return f"{cpu / (span[1] - span[0]):.2f}" if ok and span[1] > span[0] else "not recorded"
+
+
+def spans_of(benchmarks: Sequence[Benchmark]) -> list[TimingSpan]:
+    """The :class:`TimingSpan` of every interleaved timing among ``benchmarks`` (only those
+    kept: :func:`replication.report.runs.timing_spans` also finds those a newer run replaced)."""
+    out = {}
+    for b in benchmarks:
+        span = b.span() if b.interleaved is not None else None
+        if span is not None:
+            out[(b.interleaved, span[0])] = TimingSpan(
+                b.interleaved, b.features, span[0], span[1], b.machine_info.get("node"), b.file
+            )
+    return list(out.values())
 
 
 def timing_sources_table(
     benchmarks: list[Benchmark],
     cues: Sequence[str],
     pub: Published | None = None,
-    spans: Sequence[TimingSpan] = (),
+    spans: Sequence[TimingSpan] | None = None,
 ) -> pd.DataFrame:
     """Which benchmark, file, machine and commit each variant's time comes from (all feature sets).
 
     With ``pub``, a variant of a paper's Table 2 is shown from that paper's one interleaved run
     (:func:`paper_timings`) when there is one: the measurement its table and claims use.
+    ``spans``: every interleaved timing found where the benchmarks were read
+    (:func:`replication.report.runs.timing_spans`); default: those of ``benchmarks``.
     """
+    spans = spans_of(benchmarks) if spans is None else spans
     rows = []
     fsets = sorted({b.features for b in benchmarks}, key=lambda f: (f != DEFAULT_FEATURES, f))
     for fs in fsets or [DEFAULT_FEATURES]:
