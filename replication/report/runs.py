@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
@@ -716,24 +717,29 @@ def _span(extra: dict) -> tuple[float, float] | None:
     return (float(t0), float(t1)) if ok and t0 <= t1 else None
 
 
+def spans_of(benchmarks: Iterable[Benchmark]) -> list[TimingSpan]:
+    """The :class:`TimingSpan` of every interleaved timing among ``benchmarks`` that recorded
+    its times (one per timing: its variants share it)."""
+    out: dict[tuple[str, float], TimingSpan] = {}
+    for b in benchmarks:
+        span = b.span() if b.interleaved is not None else None
+        if span is not None:
+            out.setdefault((b.interleaved, span[0]), TimingSpan(
+                b.interleaved, b.features, span[0], span[1], b.machine_info.get("node"), b.file
+            ))  # fmt: skip
+    return list(out.values())
+
+
 def timing_spans(path: Path) -> list[TimingSpan]:
     """Every interleaved timing with recorded times in the benchmark file or folder ``path``,
-    also those :func:`load_benchmarks` leaves out for a newer one of the same name (one per
-    name and start time)."""
-    path = Path(path)
-    files = [path] if path.is_file() else sorted(path.rglob("*.json")) if path.is_dir() else []
-    out: dict[tuple[str, float], TimingSpan] = {}
-    for f in files:
-        data = _read_json(f)
-        node = (data.get("machine_info") or {}).get("node") if isinstance(data, dict) else None
-        for b in data.get("benchmarks", []) if isinstance(data, dict) else []:
-            extra = (b.get("extra_info") or {}) if isinstance(b, dict) else {}
-            span = _span(extra)
-            if "interleaved_rounds" in extra and span is not None:
-                key = (str(b.get("name")), span[0])
-                out.setdefault(key, TimingSpan(key[0], str(extra.get("features") or DEFAULT_FEATURES),
-                                               span[0], span[1], node, f))  # fmt: skip
-    return list(out.values())
+    also those :func:`load_benchmarks` leaves out for a newer one of the same name.
+
+    Raises
+    ------
+    DataError
+        As :func:`load_benchmarks`.
+    """
+    return spans_of(b for _, b in _read_benchmarks(path))
 
 
 def load_benchmarks(path: Path) -> list[Benchmark]:
@@ -747,6 +753,16 @@ def load_benchmarks(path: Path) -> list[Benchmark]:
     DataError
         If ``path`` does not exist, or a file is malformed or lacks ``benchmarks``.
     """
+    newest: dict[str, tuple[float, Benchmark]] = {}
+    for t, e in _read_benchmarks(path):
+        if e.name not in newest or t >= newest[e.name][0]:
+            newest[e.name] = (t, e)
+    return [b for _, b in sorted(newest.values(), key=lambda tb: tb[1].name)]
+
+
+def _read_benchmarks(path: Path) -> list[tuple[float, Benchmark]]:
+    """Every entry of every file :func:`load_benchmarks` reads, with its file's time (an
+    interleaved timing as one entry per variant), in file order."""
     path = Path(path)
     if path.is_file():
         files = [path]
@@ -754,7 +770,7 @@ def load_benchmarks(path: Path) -> list[Benchmark]:
         files = sorted(path.rglob("*.json"))
     else:
         raise DataError(f"{path}: benchmarks file or folder not found")
-    newest: dict[str, tuple[float, Benchmark]] = {}
+    out: list[tuple[float, Benchmark]] = []
     for f in files:
         data = _read_json(f)
         if not isinstance(data, dict) or not isinstance(data.get("benchmarks"), list):
@@ -786,10 +802,8 @@ def load_benchmarks(path: Path) -> list[Benchmark]:
             entries = [bench]
             if "interleaved_rounds" in extra:
                 entries = _interleaved(bench, extra["interleaved_rounds"], f)
-            for e in entries:
-                if e.name not in newest or t >= newest[e.name][0]:
-                    newest[e.name] = (t, e)
-    return [b for _, b in sorted(newest.values(), key=lambda tb: tb[1].name)]
+            out.extend((t, e) for e in entries)
+    return out
 
 
 def timing_for(

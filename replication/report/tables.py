@@ -31,6 +31,7 @@ from replication.report.runs import (
     RunSet,
     TimingSpan,
     env_mask,
+    spans_of,
     timing_for,
 )
 from replication.report.stats import (
@@ -480,19 +481,6 @@ def cpu_share(b: Benchmark) -> str:
     cpu, span = b.extra.get("cpu_s"), b.span()
     ok = isinstance(cpu, int | float) and not isinstance(cpu, bool) and span is not None
     return f"{cpu / (span[1] - span[0]):.2f}" if ok and span[1] > span[0] else "not recorded"
-
-
-def spans_of(benchmarks: Sequence[Benchmark]) -> list[TimingSpan]:
-    """The :class:`TimingSpan` of every interleaved timing among ``benchmarks`` (only those
-    kept: :func:`replication.report.runs.timing_spans` also finds those a newer run replaced)."""
-    out = {}
-    for b in benchmarks:
-        span = b.span() if b.interleaved is not None else None
-        if span is not None:
-            out[(b.interleaved, span[0])] = TimingSpan(
-                b.interleaved, b.features, span[0], span[1], b.machine_info.get("node"), b.file
-            )
-    return list(out.values())
 
 
 def timing_sources_table(
