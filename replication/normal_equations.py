@@ -15,6 +15,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -318,11 +319,30 @@ def _add_products(acc: np.ndarray, x, mu, m, a: np.ndarray, prod: np.ndarray) ->
         acc[...] = out.T
 
 
+def _row_buffers(p: _Pass, n_cols: int, n_sets: int) -> SimpleNamespace:
+    """The buffers one thread or worker reuses for every row of a pass (:func:`_row_sums`,
+    :func:`_set_parts`): ``design`` (step, C, F + 2) and ``prod`` (F + 2, F + 2) in the GEMM's
+    precision, ``acc`` (G, F + 2, F + 2) and ``sums`` (K, (F + 2)^2) float64.
+
+    ``acc`` is over 100 MB for a sweep's 30 groups: allocated afresh for every row, its pages
+    would be mapped and zeroed by the kernel again for every row.
+    """
+    w = p.width
+    return SimpleNamespace(
+        design=np.empty((p.step, n_cols, w), p.dtype),
+        prod=np.empty((w, w), p.dtype),
+        acc=np.empty((len(p.groups), w, w)),
+        sums=np.empty((n_sets, w * w)),
+    )
+
+
 def _row_sums(p: _Pass, band, band_ref, r: int, bufs) -> tuple[np.ndarray, np.ndarray]:
     """Per group, row ``r``'s sums of outer products of [design, 1, target] shifted by the
-    common shift: (G, F + 2, F + 2) float64, and the shift."""
+    common shift, and the shift: (G, F + 2, F + 2) float64 in ``bufs.acc`` (valid until the
+    next row on these buffers), and (F + 2,)."""
     shift = _shift(p, band_ref, r)
-    acc = np.zeros((len(p.groups), p.width, p.width))
+    acc = bufs.acc
+    acc.fill(0.0)
     for g, i0, i1 in p.chunks:
         x, mu, m = _design_chunk(p, band, r, i0, i1, bufs.design)
         a = mu.astype(np.float64) - shift
@@ -331,14 +351,17 @@ def _row_sums(p: _Pass, band, band_ref, r: int, bufs) -> tuple[np.ndarray, np.nd
     return acc, shift
 
 
-def _set_parts(p: _Pass, acc: np.ndarray, shift: np.ndarray, n_sets: int) -> list[tuple]:
-    """Each set's :func:`_finish` tuple of one row, from the sums of the groups it trains on."""
+def _set_parts(p: _Pass, acc: np.ndarray, shift: np.ndarray, n_sets: int,
+               out: np.ndarray | None = None) -> list[tuple]:  # fmt: skip
+    """Each set's :func:`_finish` tuple of one row, from the sums of the groups it trains on
+    (``out``: a float64 (K, (F + 2)^2) buffer for the sets' sums)."""
     f = p.n_features
     # every set's sums at once: (K, G) membership @ (G, (F + 2)^2), one read of the groups' sums
     member = np.zeros((n_sets, len(p.groups)))
     for i, (_, sets) in enumerate(p.groups):
         member[sets, i] = 1.0
-    sums = (member @ acc.reshape(len(p.groups), -1)).reshape(n_sets, *acc.shape[1:])
+    sums = np.matmul(member, acc.reshape(len(p.groups), -1), out=out)
+    sums = sums.reshape(n_sets, *acc.shape[1:])
     out = []
     for k in range(n_sets):
         g = sums[k]
@@ -438,8 +461,6 @@ def _fill_rows(p: _Pass, src, rows: tuple[int, int], out: _Collect, window_bytes
     The rows are taken in order through a :class:`~replication.features.context.RowWindow` of
     about ``window_bytes``; the arithmetic of every row is that of the in-process path.
     """
-    from types import SimpleNamespace
-
     from threadpoolctl import threadpool_limits
 
     from replication.features import context
@@ -447,16 +468,13 @@ def _fill_rows(p: _Pass, src, rows: tuple[int, int], out: _Collect, window_bytes
     with threadpool_limits(limits=1):
         window = src.window(p.scales, window_bytes)
         band_ref = context.Band.whole(p.reference[None])
-        bufs = SimpleNamespace(
-            design=np.empty((p.step, src.shape[3], p.width), p.dtype),
-            prod=np.empty((p.width, p.width), p.dtype),
-        )
         sets = out.files("r+")
         n_sets = len(sets.sets)
+        bufs = _row_buffers(p, src.shape[3], n_sets)
         for r in range(*rows):
             window.advance(r)
             acc, shift = _row_sums(p, window, band_ref, r, bufs)
-            sets.put(r, _set_parts(p, acc, shift, n_sets))
+            sets.put(r, _set_parts(p, acc, shift, n_sets, bufs.sums))
         sets.flush()
 
 
@@ -648,11 +666,10 @@ def split_statistics(
     local = threading.local()
 
     def one(band, r: int) -> int:
-        if not hasattr(local, "design"):  # reused buffers, one set per thread
-            local.design = np.empty((step, src.shape[3], p.width), dtype)
-            local.prod = np.empty((p.width, p.width), dtype)
-        acc, shift = _row_sums(p, band, band_ref, r, local)
-        out.put(r, _set_parts(p, acc, shift, memberships.shape[0]))
+        if not hasattr(local, "bufs"):  # reused buffers, one set per thread
+            local.bufs = _row_buffers(p, src.shape[3], memberships.shape[0])
+        acc, shift = _row_sums(p, band, band_ref, r, local.bufs)
+        out.put(r, _set_parts(p, acc, shift, memberships.shape[0], local.bufs.sums))
         return r
 
     def rows():
