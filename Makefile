@@ -149,7 +149,7 @@ data: $(SETUP)
 
 prepare: data prepare-only ## features of every image and the normal equations of every job, one pass per feature set
 
-sweep: prepare sweep-only ## run EXPERIMENTS (Hydra multirun, 2 joblib workers) into RUNS_DIR/<experiment>/
+sweep: prepare sweep-only ## run EXPERIMENTS (Hydra multiruns; two at a time with two cores, else 2 joblib workers) into RUNS_DIR/<experiment>/
 
 # the steps alone, as `make replicate` runs them (each stage once)
 # one pass per feature set over every experiment; split settings given for the papers' protocol
@@ -162,9 +162,42 @@ else
 	$(if $(FIXED_EXPERIMENTS),$(PY) -m replication prepare +experiment=$(call commas,$(FIXED_EXPERIMENTS)) $(DATA_ARGS))
 endif
 
+# physical cores among the CPUs this process may run on (a cpuset or taskset counts)
+PHYSICAL_CORES := $(shell $(PYTHON) -c 'import os; t = "/sys/devices/system/cpu/cpu%d/topology/"; \
+  print(len({tuple(open(t % c + f).read() for f in ("physical_package_id", "core_id")) \
+  for c in os.sched_getaffinity(0)}))' 2>/dev/null)
+# One experiment's multirun into RUNS_DIR/<experiment>/, which it replaces ($(1): the experiment,
+# $(2): more overrides).
+sweep_run = $(PY) -m replication.run -m +experiment=$(1) $(call exp_args,$(1)) hydra.sweep.dir=$(RUNS_DIR)/$(1) $(2)
+sweep_one = rm -rf $(RUNS_DIR)/$(1) && $(call sweep_run,$(1),$(2))
+# With two physical cores and several experiments, two experiments run at a time, each one job at
+# a time in its own process (the 1st, 3rd, ... experiment, and the 2nd, 4th, ...): one multirun
+# at a time with 2 workers left a core idle while each multirun started and while its last
+# jobs ran. Each job gets the BLAS threads a 2-worker multirun gives it (cores / 2, as
+# replication/run.py divides them), so the numbers are the same either way. Each multirun runs
+# in the background so that a TERM to its stream's shell stops it; the second stream's output
+# is shown when it is done.
+SWEEP_STREAM_ARGS = hydra.launcher.n_jobs=1 \
+  blas_threads=$(shell $(PYTHON) -c 'import os; print(max(1, (os.cpu_count() or 1) // 2))')
+odd_words = $(foreach i,$(shell seq 1 2 $(words $(1))),$(word $(i),$(1)))
+even_words = $(foreach i,$(shell seq 2 2 $(words $(1))),$(word $(i),$(1)))
+sweep_stream = trap 'kill $$job 2>/dev/null; exit 143' TERM; \
+  $(foreach e,$(1),rm -rf $(RUNS_DIR)/$(e) && { $(call sweep_run,$(e),$(SWEEP_STREAM_ARGS)) & job=$$!; wait $$job; } && ) true
+
 sweep-only: $(SETUP)
-	@$(foreach e,$(EXPERIMENTS),rm -rf $(RUNS_DIR)/$(e) && \
-	  $(PY) -m replication.run -m +experiment=$(e) $(call exp_args,$(e)) hydra.sweep.dir=$(RUNS_DIR)/$(e) && ) true
+ifeq ($(shell test 0$(PHYSICAL_CORES) -ge 2 && test $(words $(EXPERIMENTS)) -ge 2 && echo yes),yes)
+	@log=$$(mktemp); \
+	( $(call sweep_stream,$(call even_words,$(EXPERIMENTS))) ) > $$log 2>&1 & second=$$!; \
+	( $(call sweep_stream,$(call odd_words,$(EXPERIMENTS))) ) & first=$$!; \
+	trap 'kill $$first $$second 2>/dev/null; wait; rm -f $$log; exit 130' INT; \
+	trap 'kill $$first $$second 2>/dev/null; wait; rm -f $$log; exit 143' TERM; \
+	wait $$first; rc=$$?; wait $$second; rc2=$$?; trap - INT TERM; cat $$log; rm -f $$log; \
+	if [ $$rc2 -ne 0 ]; then echo "sweep: $(call even_words,$(EXPERIMENTS)) failed ($$rc2)" >&2; fi; \
+	if [ $$rc -ne 0 ]; then echo "sweep: $(call odd_words,$(EXPERIMENTS)) failed ($$rc)" >&2; fi; \
+	[ $$rc -eq 0 ] && [ $$rc2 -eq 0 ]
+else
+	@$(foreach e,$(EXPERIMENTS),$(call sweep_one,$(e)) && ) true
+endif
 
 bench: $(SETUP) ## run the benchmarks, JSON into reports/benchmarks/
 	@mkdir -p $(BENCH_DIR)
@@ -187,10 +220,6 @@ bench-short: $(SETUP) ## every benchmark in a short mode (CI): few rounds, repor
 BENCH_REPORT := $(PY) -m pytest tests/benchmarks -q -o addopts="" -p no:cacheprovider --benchmark-only \
   --benchmark-min-rounds=5
 BENCH_WALL := jpeg_decode or bench_union
-# physical cores among the CPUs this process may run on (a cpuset or taskset counts)
-PHYSICAL_CORES := $(shell $(PYTHON) -c 'import os; t = "/sys/devices/system/cpu/cpu%d/topology/"; \
-  print(len({tuple(open(t % c + f).read() for f in ("physical_package_id", "core_id")) \
-  for c in os.sched_getaffinity(0)}))' 2>/dev/null)
 bench-report: $(SETUP) ## only the timings the report shows (every variant's depth map in interleaved rounds, JPEG decode, union features)
 	@mkdir -p $(BENCH_DIR)
 	@rm -f $(BENCH_DIR)/benchmarks.json $(BENCH_DIR)/benchmarks-default.json $(BENCH_DIR)/benchmarks-make3d_code.json
