@@ -38,6 +38,15 @@ __all__ = ["PREDICT_CHUNK", "RowModels", "solve_rows"]
 #: (~0.1 GB) are converted once. A caller that streams images reads them in chunks of this
 #: size, so each image's arithmetic is the same however many images there are.
 PREDICT_CHUNK = 8
+#: Significant digits kept of a row's condition estimate: LAPACK's estimate (``dpocon``) of the
+#: same factor differs in its last bits from one process to the next (it depends on where its
+#: workspace lands in memory), so a run records it rounded, the same in every process.
+COND_DIGITS = 6
+
+
+def _rounded(x: float, digits: int = COND_DIGITS) -> float:
+    """``x`` to ``digits`` significant digits (inf and NaN as they are)."""
+    return float(f"{x:.{digits - 1}e}") if np.isfinite(x) else float(x)
 
 
 @dataclass
@@ -52,7 +61,8 @@ class RowModels:
     rank : np.ndarray of int64, shape (R,)
         Numerical rank of each row's (unridged) Gram matrix.
     cond : np.ndarray of float64, shape (R,)
-        Condition number estimate of each row's ridged system (1-norm).
+        Condition number estimate of each row's ridged system (1-norm), to
+        :data:`COND_DIGITS` significant digits.
     n_train : np.ndarray of int64, shape (R,)
         Valid training patches per row.
     meta : dict
@@ -249,11 +259,11 @@ def _solve_one(g: np.ndarray, b: np.ndarray, n: int, ridge: float) -> tuple[np.n
         w, v = np.linalg.eigh(a)
         keep = w > tol
         theta = v[:, keep] @ ((v[:, keep].T @ b) / w[keep])
-        return theta, int(rank), float(w[-1] / w[keep][0]) if keep.any() else float("inf")
+        return theta, int(rank), _rounded(w[-1] / w[keep][0]) if keep.any() else float("inf")
     theta = scipy.linalg.cho_solve((c, low), b, check_finite=False)
     anorm = float(np.max(np.sum(np.abs(a), axis=0)))
     rcond, _ = lapack.dpocon(c, anorm, uplo="L")
-    return theta, int(rank), float(1.0 / rcond) if rcond > 0 else float("inf")
+    return theta, int(rank), _rounded(1.0 / rcond) if rcond > 0 else float("inf")
 
 
 def solve_rows(

@@ -59,6 +59,25 @@ def test_duplicate_and_constant_columns_stay_finite():
     assert np.isfinite(model.cond[0]) and model.cond[0] > 1e3
 
 
+def test_condition_estimates_are_recorded_to_their_significant_digits():
+    from replication.model import COND_DIGITS, _rounded
+
+    rng = np.random.default_rng(5)
+    xs = [rng.normal(size=(300, 6)).astype(np.float32) * rng.uniform(0.1, 50, 6) for _ in range(4)]
+    ys = [rng.normal(size=300) for _ in range(4)]
+    model = solve_rows(row_statistics(lambda r: (xs[r], ys[r]), 4), ridge=1e-6)
+    for c in model.cond:
+        assert np.isfinite(c) and c >= 1.0
+        assert c == float(f"{c:.{COND_DIGITS - 1}e}")
+    # an estimate that differs in its last bits (as LAPACK's does between processes) is recorded
+    # the same, unless it sits on a rounding boundary
+    x = 123456.789012345
+    assert (
+        _rounded(x) == _rounded(np.nextafter(x, np.inf)) == _rounded(np.nextafter(x, 0)) == 123457.0
+    )
+    assert _rounded(np.inf) == np.inf
+
+
 def test_bias_only_and_empty_rows():
     ys = [np.log(np.array([2.0, 8.0])), np.zeros(0)]
     model = solve_rows(row_statistics(lambda r: (np.zeros((len(ys[r]), 0), np.float32), ys[r]), 2))
