@@ -167,33 +167,37 @@ PHYSICAL_CORES := $(shell $(PYTHON) -c 'import os; t = "/sys/devices/system/cpu/
   print(len({tuple(open(t % c + f).read() for f in ("physical_package_id", "core_id")) \
   for c in os.sched_getaffinity(0)}))' 2>/dev/null)
 # One experiment's multirun into RUNS_DIR/<experiment>/, which it replaces ($(1): the experiment,
-# $(2): more overrides).
-sweep_run = $(PY) -m replication.run -m +experiment=$(1) $(call exp_args,$(1)) hydra.sweep.dir=$(RUNS_DIR)/$(1) $(2)
-sweep_one = rm -rf $(RUNS_DIR)/$(1) && $(call sweep_run,$(1),$(2))
+# $(2): overrides that the experiment's own and the user's (OVERRIDES) come after, and so win).
+sweep_run = $(PY) -m replication.run -m +experiment=$(1) $(2) $(call exp_args,$(1)) hydra.sweep.dir=$(RUNS_DIR)/$(1)
+sweep_one = rm -rf $(RUNS_DIR)/$(1) && $(call sweep_run,$(1))
 # With two physical cores and several experiments, two experiments run at a time, each one job at
 # a time in its own process (the 1st, 3rd, ... experiment, and the 2nd, 4th, ...): one multirun
 # at a time with 2 workers left a core idle while each multirun started and while its last
 # jobs ran. Each job gets the BLAS threads a 2-worker multirun gives it (cores / 2, as
-# replication/run.py divides them), so the numbers are the same either way. Each multirun runs
-# in the background so that a TERM to its stream's shell stops it; the second stream's output
-# is shown when it is done.
+# replication/run.py divides them), so the numbers are the same either way. OVERRIDES that set
+# the launcher or the threads keep one multirun at a time, as they ask. Each multirun runs in the
+# background so that a TERM to its stream's shell stops it; a failing one names itself and stops
+# its stream; the second stream's output is shown when it is done, or stopped.
 SWEEP_STREAM_ARGS = hydra.launcher.n_jobs=1 \
   blas_threads=$(shell $(PYTHON) -c 'import os; print(max(1, (os.cpu_count() or 1) // 2))')
+SWEEP_STREAMS := $(shell test 0$(PHYSICAL_CORES) -ge 2 && test $(words $(EXPERIMENTS)) -ge 2 && echo yes)
+ifneq ($(findstring launcher,$(OVERRIDES))$(findstring blas_threads,$(OVERRIDES)),)
+SWEEP_STREAMS :=
+endif
 odd_words = $(foreach i,$(shell seq 1 2 $(words $(1))),$(word $(i),$(1)))
 even_words = $(foreach i,$(shell seq 2 2 $(words $(1))),$(word $(i),$(1)))
-sweep_stream = trap 'kill $$job 2>/dev/null; exit 143' TERM; \
-  $(foreach e,$(1),rm -rf $(RUNS_DIR)/$(e) && { $(call sweep_run,$(e),$(SWEEP_STREAM_ARGS)) & job=$$!; wait $$job; } && ) true
+sweep_stream = job=; trap 'kill $$job 2>/dev/null; exit 143' TERM; \
+  $(foreach e,$(1),rm -rf $(RUNS_DIR)/$(e) && { $(call sweep_run,$(e),$(SWEEP_STREAM_ARGS)) & job=$$!; \
+  wait $$job || { rc=$$?; echo "sweep: experiment $(e) failed ($$rc)" >&2; exit $$rc; }; job=; } && ) true
 
 sweep-only: $(SETUP)
-ifeq ($(shell test 0$(PHYSICAL_CORES) -ge 2 && test $(words $(EXPERIMENTS)) -ge 2 && echo yes),yes)
-	@log=$$(mktemp); \
+ifeq ($(SWEEP_STREAMS),yes)
+	@log=$$(mktemp); first=; second=; \
+	trap 'kill $$first $$second 2>/dev/null; wait; cat $$log; rm -f $$log; exit 130' INT; \
+	trap 'kill $$first $$second 2>/dev/null; wait; cat $$log; rm -f $$log; exit 143' TERM; \
 	( $(call sweep_stream,$(call even_words,$(EXPERIMENTS))) ) > $$log 2>&1 & second=$$!; \
 	( $(call sweep_stream,$(call odd_words,$(EXPERIMENTS))) ) & first=$$!; \
-	trap 'kill $$first $$second 2>/dev/null; wait; rm -f $$log; exit 130' INT; \
-	trap 'kill $$first $$second 2>/dev/null; wait; rm -f $$log; exit 143' TERM; \
 	wait $$first; rc=$$?; wait $$second; rc2=$$?; trap - INT TERM; cat $$log; rm -f $$log; \
-	if [ $$rc2 -ne 0 ]; then echo "sweep: $(call even_words,$(EXPERIMENTS)) failed ($$rc2)" >&2; fi; \
-	if [ $$rc -ne 0 ]; then echo "sweep: $(call odd_words,$(EXPERIMENTS)) failed ($$rc)" >&2; fi; \
 	[ $$rc -eq 0 ] && [ $$rc2 -eq 0 ]
 else
 	@$(foreach e,$(EXPERIMENTS),$(call sweep_one,$(e)) && ) true

@@ -320,6 +320,8 @@ def score(run: Run, data: Data, model: RowModels, pred: dict[str, np.ndarray]) -
                 "git": provenance.git_commit(),
                 "versions": provenance.versions(),
                 "machine": provenance.machine(),
+                # the run's threads: the BLAS count can move a number by rounding
+                "threads": provenance.threads(),
                 "fingerprint": ds.fingerprint,
                 "dataset_root": str(ds.root),
                 "config": run.cfg,

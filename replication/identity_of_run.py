@@ -13,8 +13,13 @@ the data by their fingerprint and reads one data set at a time).
 
 The result-shaping leaves are :func:`replication.cache_keys.leaves` over :data:`IDENTITY_GROUPS`
 (the variant and every group a cache key reads) minus :data:`LABELS`. Top-level knobs
-(``cache_dir``, ``workers``, ``progress``, ``blas_threads``) are outside those groups: they
-cannot change a number. A new setting in a group is part of the identity the day it is added.
+(``cache_dir``, ``workers``, ``progress``, ``blas_threads``) are outside those groups: where
+files go, how many processes, what is shown. Of them only the number of BLAS threads moves a
+number, and by rounding alone (a multi-threaded GEMM sums in another order: differences of
+order 1e-11 relative, at most 1e-9 in ``make check``'s measurement, within its tolerance); a
+run records the threads it had (``provenance.json`` ``threads``), and two runs that differ in
+nothing else share a folder. A new setting in a group is part of the identity the day it is
+added.
 
 ``features.name`` is a label (the same settings under two names give the same numbers), so it
 is not in :func:`run_id`; but it names the feature set in the folder and in the report, which

@@ -45,8 +45,12 @@ COND_DIGITS = 6
 
 
 def _rounded(x: float, digits: int = COND_DIGITS) -> float:
-    """``x`` to ``digits`` significant digits (inf and NaN as they are)."""
-    return float(f"{x:.{digits - 1}e}") if np.isfinite(x) else float(x)
+    """``x`` to ``digits`` significant digits (inf and NaN as they are, and ``x`` itself where
+    rounding would overflow to inf)."""
+    if not np.isfinite(x):
+        return float(x)
+    r = float(f"{x:.{digits - 1}e}")
+    return r if np.isfinite(r) else float(x)
 
 
 @dataclass
@@ -61,8 +65,9 @@ class RowModels:
     rank : np.ndarray of int64, shape (R,)
         Numerical rank of each row's (unridged) Gram matrix.
     cond : np.ndarray of float64, shape (R,)
-        Condition number estimate of each row's ridged system (1-norm), to
-        :data:`COND_DIGITS` significant digits.
+        Condition number of each row's ridged system, to :data:`COND_DIGITS` significant
+        digits: LAPACK's 1-norm estimate from its Cholesky factor; where that factorisation
+        fails, the ratio of the largest to the smallest kept eigenvalue (2-norm).
     n_train : np.ndarray of int64, shape (R,)
         Valid training patches per row.
     meta : dict

@@ -87,6 +87,26 @@ def machine() -> dict:
     }
 
 
+def threads() -> dict:
+    """The threads this process's numerical libraries use now: every loaded BLAS / OpenMP
+    library (threadpoolctl: its API, library, version and thread count) and OpenCV's."""
+    from threadpoolctl import threadpool_info
+
+    out: dict = {
+        "blas": [
+            {k: q.get(k) for k in ("user_api", "internal_api", "version", "num_threads")}
+            for q in threadpool_info()
+        ]
+    }
+    try:
+        import cv2
+
+        out["opencv"] = int(cv2.getNumThreads())
+    except ImportError:  # pragma: no cover - a dependency
+        out["opencv"] = None
+    return out
+
+
 class StageTimer:
     """Wall and CPU seconds of named stages: ``with timer("fit"): ...``."""
 

@@ -59,6 +59,27 @@ def test_run_writes_every_output_and_the_metrics_contract(all_runs):
     assert not set(split["train"]) & set(split["test"])
 
 
+def test_a_run_records_the_threads_it_had(all_runs, small_synthetic):
+    # the BLAS thread count is not part of a run's identity (it moves numbers by rounding
+    # only), so the run records it
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    out = all_runs["_dir"] / "threads"
+    with threadpool_limits(limits=1):
+        run_experiment(make_cfg(small_synthetic, all_runs["_dir"] / "cache", "haze"), out)
+    prov = json.loads((out / "provenance.json").read_text())
+    blas = prov["threads"]["blas"]
+    assert blas and {q["internal_api"] for q in blas} == {
+        q["internal_api"] for q in threadpool_info()
+    }
+    assert all(q["num_threads"] == 1 for q in blas)
+    assert isinstance(prov["threads"]["opencv"], int)
+    default = json.loads((all_runs["_dir"] / "haze" / "provenance.json").read_text())["threads"]
+    assert [q["num_threads"] for q in default["blas"]] == [
+        q["num_threads"] for q in threadpool_info()
+    ]
+
+
 @pytest.mark.parametrize("cue", [c for c in CUES if c != "baseline"])
 def test_every_cue_beats_the_bias_only_baseline(all_runs, cue):
     # the synthetic scenes put objects at different depths across columns: a bias per row

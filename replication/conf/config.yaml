@@ -15,7 +15,8 @@ defaults:
 cache_dir: .cache
 # worker processes for feature extraction (null: all cores)
 workers: null
-# BLAS threads for this run (null: leave as is; sweeps cap it per joblib worker)
+# BLAS threads for this run (null: leave as is; sweeps cap it per joblib worker). Not part of a
+# run's identity: it moves numbers by rounding only; provenance.json records the threads a run had
 blas_threads: null
 # progress bars (shown only on a terminal)
 progress: true
