@@ -220,15 +220,13 @@ def _prepare(args: argparse.Namespace) -> int:
     """``prepare``: every job's union normal equations of a sweep, in one pass per feature set."""
     import time
 
-    from replication.config import compose_plain, sweep_jobs, validate_config
+    from replication.config import compose_jobs, sweep_jobs, validate_config
     from replication.gram import prepare
 
     t0 = time.perf_counter()
-    cfgs = []
-    for job in sweep_jobs(args.overrides):
-        cfg = compose_plain(job)
+    cfgs = compose_jobs(sweep_jobs(args.overrides))
+    for cfg in cfgs:
         validate_config(cfg)
-        cfgs.append(cfg)
     s = prepare(cfgs)
     # one pass per feature set (and data set) that reads energies; bias-only statistics read none
     passes = (

@@ -82,6 +82,36 @@ def compose_plain(overrides: Sequence[str] = (), hydra: bool = False) -> dict:
         raise ConfigError(f"bad override ({' '.join(overrides)}): {_hydra_message(exc)}") from None
 
 
+#: Fewest jobs worth composing in worker processes (a worker costs a fork and a first compose).
+_PARALLEL_COMPOSE_MIN = 16
+
+
+def compose_jobs(jobs: Sequence[Sequence[str]], processes: int | None = None) -> list[dict]:
+    """:func:`compose_plain` of every job's overrides, in order.
+
+    A Hydra compose takes about 0.1 s of one core; a sweep's 72 jobs are composed in worker
+    processes (forked, so they start with Hydra loaded), one per CPU up to ``processes``, when
+    there are at least 16 of them and this platform forks. Every job's result is the one
+    :func:`compose_plain` gives it in this process.
+
+    Raises
+    ------
+    ConfigError
+        The first job (in order) that does not compose.
+    """
+    import multiprocessing as mp
+    import os
+
+    jobs = [list(j) for j in jobs]
+    n = min(processes or len(os.sched_getaffinity(0)), len(jobs))
+    if n < 2 or len(jobs) < _PARALLEL_COMPOSE_MIN or "fork" not in mp.get_all_start_methods():
+        return [compose_plain(j) for j in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(n, mp_context=mp.get_context("fork")) as pool:
+        return list(pool.map(compose_plain, jobs, chunksize=max(1, len(jobs) // (4 * n))))
+
+
 def sweep_jobs(overrides: Sequence[str]) -> list[list[str]]:
     """The override list of every job a ``-m`` sweep with ``overrides`` would launch.
 

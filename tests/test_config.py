@@ -99,3 +99,21 @@ def test_good_overrides_pass(tmp_path):
     check_overrides(["cue=haze", "split.seed=3", f"hydra.run.dir={tmp_path}"])
     check_overrides(["-m", "cue=glob(*)", "split.seed=0,1,2"])
     check_overrides(["dataset=make3d", f"dataset.root={tmp_path}", "dataset.on_bad=skip"])
+
+
+def test_composing_many_jobs_in_workers_gives_each_its_own_composition():
+    from replication.config import compose_jobs
+
+    jobs = [
+        [f"cue={c}", f"split.seed={s}"] for c in ("haze", "canny", "saxena_nb") for s in range(6)
+    ]
+    assert compose_jobs(jobs, processes=2) == [compose_plain(j) for j in jobs]
+
+
+def test_composing_many_jobs_names_the_first_that_fails():
+    from replication.config import compose_jobs
+
+    jobs = [["cue=haze", f"split.seed={s}"] for s in range(18)]
+    jobs[4], jobs[11] = ["cue=nonexistent_a"], ["cue=nonexistent_b"]
+    with pytest.raises(ConfigError, match="nonexistent_a"):
+        compose_jobs(jobs, processes=2)

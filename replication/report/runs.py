@@ -281,6 +281,11 @@ def _config_value(config: dict[str, Any] | None, section: str, key: str) -> Any:
     return config[section].get(key)
 
 
+#: PyYAML's safe loader on libyaml when the wheel has it: the same safe constructors and
+#: resolvers, the parsing in C (reading every run's saved config was a third of the report's time)
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def _resolved(config: dict[str, Any] | None, where: Path) -> dict[str, Any] | None:
     """A saved config with its interpolations resolved (Hydra saves ``seed${.seed}``)."""
     if config is None:
@@ -320,7 +325,7 @@ def read_run(metrics_json: Path) -> Run:
     config = None
     if cfg_path.is_file():
         try:
-            config = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
+            config = yaml.load(cfg_path.read_text(encoding="utf-8"), Loader=_YAML_LOADER)
         except (OSError, yaml.YAMLError) as exc:
             raise DataError(f"{cfg_path}: unreadable config ({exc})") from exc
     prov_path = run_dir / "provenance.json"

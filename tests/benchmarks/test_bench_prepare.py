@@ -56,10 +56,10 @@ pytestmark = pytest.mark.skipif(
 PREPARE_SCRIPT = textwrap.dedent(
     """
     import json, resource, sys, time
-    from replication.config import compose_plain, sweep_jobs, validate_config
+    from replication.config import compose_jobs, sweep_jobs, validate_config
     from replication.gram import prepare
     t = time.perf_counter()
-    cfgs = [compose_plain(job) for job in sweep_jobs(json.loads(sys.argv[1]))]
+    cfgs = compose_jobs(sweep_jobs(json.loads(sys.argv[1])))
     for cfg in cfgs:
         validate_config(cfg)
     s = prepare(cfgs, progress=False)
