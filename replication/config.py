@@ -89,10 +89,11 @@ _PARALLEL_COMPOSE_MIN = 16
 def compose_jobs(jobs: Sequence[Sequence[str]], processes: int | None = None) -> list[dict]:
     """:func:`compose_plain` of every job's overrides, in order.
 
-    A Hydra compose takes about 0.1 s of one core; a sweep's 72 jobs are composed in worker
-    processes (forked, so they start with Hydra loaded), one per CPU up to ``processes``, when
-    there are at least 16 of them and this platform forks. Every job's result is the one
-    :func:`compose_plain` gives it in this process.
+    A Hydra compose takes about 0.1 s of one core; a sweep's jobs are composed in worker
+    processes (forked, so they start with Hydra loaded), ``processes`` of them (default: one
+    per CPU this process may use, never more than the jobs), when there are at least 16 jobs
+    and this platform forks. Every job's result is the one :func:`compose_plain` gives it in
+    this process.
 
     Raises
     ------

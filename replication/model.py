@@ -67,7 +67,8 @@ class RowModels:
     cond : np.ndarray of float64, shape (R,)
         Condition number of each row's ridged system, to :data:`COND_DIGITS` significant
         digits: LAPACK's 1-norm estimate from its Cholesky factor; where that factorisation
-        fails, the ratio of the largest to the smallest kept eigenvalue (2-norm).
+        fails, the ratio of the largest to the smallest kept eigenvalue (2-norm); 1 for a row
+        without features or patches, inf for a singular system.
     n_train : np.ndarray of int64, shape (R,)
         Valid training patches per row.
     meta : dict

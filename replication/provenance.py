@@ -89,15 +89,15 @@ def machine() -> dict:
 
 def threads() -> dict:
     """The threads this process's numerical libraries use now: every loaded BLAS / OpenMP
-    library (threadpoolctl: its API, library, version and thread count) and OpenCV's."""
+    library (threadpoolctl: its API, library, version, file and thread count; sorted) and
+    OpenCV's."""
     from threadpoolctl import threadpool_info
 
-    out: dict = {
-        "blas": [
-            {k: q.get(k) for k in ("user_api", "internal_api", "version", "num_threads")}
-            for q in threadpool_info()
-        ]
-    }
+    keys = ("user_api", "internal_api", "version", "filepath", "num_threads")
+    # sorted: threadpoolctl lists them in load order, which differs between identical runs
+    blas = sorted(({k: q.get(k) for k in keys} for q in threadpool_info()),
+                  key=lambda q: tuple(str(q[k]) for k in keys))  # fmt: skip
+    out: dict = {"blas": blas}
     try:
         import cv2
 

@@ -75,9 +75,9 @@ def test_a_run_records_the_threads_it_had(all_runs, small_synthetic):
     assert all(q["num_threads"] == 1 for q in blas)
     assert isinstance(prov["threads"]["opencv"], int)
     default = json.loads((all_runs["_dir"] / "haze" / "provenance.json").read_text())["threads"]
-    assert [q["num_threads"] for q in default["blas"]] == [
+    assert sorted(q["num_threads"] for q in default["blas"]) == sorted(
         q["num_threads"] for q in threadpool_info()
-    ]
+    )
 
 
 @pytest.mark.parametrize("cue", [c for c in CUES if c != "baseline"])

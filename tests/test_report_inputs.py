@@ -89,3 +89,19 @@ def test_runs_of_one_labelling_and_split_are_read(tiny, tmp_path):
     runs = load_runs(tmp_path / "runs")
     assert sorted(r.cue for r in runs.runs) == ["baseline", "haze"]
     assert len({r.labels["sha256"] for r in runs.runs}) == 1
+
+
+def test_a_saved_config_libyaml_refuses_is_read_as_pyyaml_reads_it(tiny, tmp_path):
+    # OmegaConf writes a path's undecodable byte as an escaped lone surrogate; libyaml's
+    # loader refuses that escape, PyYAML's reads it
+    from omegaconf import OmegaConf
+
+    run_experiment(compose_plain([*_base(tiny, tmp_path / "cache"), "cue=baseline"]),
+                   tmp_path / "runs" / "baseline")  # fmt: skip
+    run_dir = tmp_path / "runs" / "baseline"
+    cfg = json.loads((run_dir / "provenance.json").read_text())["config"]
+    cfg["note"] = "/data/make3d-\udcff"
+    (run_dir / ".hydra").mkdir()
+    (run_dir / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(cfg), encoding="utf-8")
+    (run,) = load_runs(tmp_path / "runs").runs
+    assert run.config["note"] == "/data/make3d-\udcff"

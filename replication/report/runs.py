@@ -325,7 +325,11 @@ def read_run(metrics_json: Path) -> Run:
     config = None
     if cfg_path.is_file():
         try:
-            config = yaml.load(cfg_path.read_text(encoding="utf-8"), Loader=_YAML_LOADER)
+            text = cfg_path.read_text(encoding="utf-8")
+            try:
+                config = yaml.load(text, Loader=_YAML_LOADER)
+            except yaml.YAMLError:  # libyaml refuses some escapes PyYAML reads (lone surrogates)
+                config = yaml.safe_load(text)
         except (OSError, yaml.YAMLError) as exc:
             raise DataError(f"{cfg_path}: unreadable config ({exc})") from exc
     prov_path = run_dir / "provenance.json"

@@ -221,7 +221,15 @@ def _code_refusal(runs: Sequence[Run], ref: Sequence[Run]) -> str | None:
     if same is None:
         return f"git cannot compare the code of the runs' commits ({shown})"
     if not same:
-        return f"made by other code than the main runs (commits {shown}): rerun `make sensitivity`"
+
+        def commits(rs: Sequence[Run]) -> str:
+            return ", ".join(sorted({str(_code(r)[0])[:12] for r in rs}))
+
+        return (
+            f"made by other code than the main runs (this variation at {commits(runs)}, the main "
+            f"runs at {commits(ref)}): remake the side made by the older code (`make replicate` "
+            "the main runs, `make sensitivity` the variations)"
+        )
     return None
 
 
