@@ -166,6 +166,7 @@ endif
 PHYSICAL_CORES := $(shell $(PYTHON) -c 'import os; t = "/sys/devices/system/cpu/cpu%d/topology/"; \
   print(len({tuple(open(t % c + f).read() for f in ("physical_package_id", "core_id")) \
   for c in os.sched_getaffinity(0)}))' 2>/dev/null)
+TWO_CORES := $(shell test 0$(PHYSICAL_CORES) -ge 2 && echo yes)
 # One experiment's multirun into RUNS_DIR/<experiment>/, which it replaces ($(1): the experiment,
 # $(2): overrides that the experiment's own and the user's (OVERRIDES) come after, and so win).
 sweep_run = $(PY) -m replication.run -m +experiment=$(1) $(2) $(call exp_args,$(1)) hydra.sweep.dir=$(RUNS_DIR)/$(1)
@@ -180,7 +181,7 @@ sweep_one = rm -rf $(RUNS_DIR)/$(1) && $(call sweep_run,$(1))
 # its stream; the second stream's output is shown when it is done, or stopped.
 SWEEP_STREAM_ARGS = hydra.launcher.n_jobs=1 \
   blas_threads=$(shell $(PYTHON) -c 'import os; print(max(1, (os.cpu_count() or 1) // 2))')
-SWEEP_STREAMS := $(shell test 0$(PHYSICAL_CORES) -ge 2 && test $(words $(EXPERIMENTS)) -ge 2 && echo yes)
+SWEEP_STREAMS := $(if $(TWO_CORES),$(shell test $(words $(EXPERIMENTS)) -ge 2 && echo yes))
 ifneq ($(findstring launcher,$(OVERRIDES))$(findstring blas_threads,$(OVERRIDES)),)
 SWEEP_STREAMS :=
 endif
@@ -227,7 +228,7 @@ BENCH_WALL := jpeg_decode or bench_union
 bench-report: $(SETUP) ## only the timings the report shows (every variant's depth map in interleaved rounds, JPEG decode, union features)
 	@mkdir -p $(BENCH_DIR)
 	@rm -f $(BENCH_DIR)/benchmarks.json $(BENCH_DIR)/benchmarks-default.json $(BENCH_DIR)/benchmarks-make3d_code.json
-ifeq ($(shell test 0$(PHYSICAL_CORES) -ge 2 && echo yes),yes)
+ifeq ($(TWO_CORES),yes)
 	@log=$(BENCH_DIR)/benchmarks-make3d_code.log; \
 	$(BENCH_REPORT) -k "timing_interleaved and make3d_code" \
 	  --benchmark-json=$(BENCH_DIR)/benchmarks-make3d_code.json > $$log 2>&1 & second=$$!; \
