@@ -223,6 +223,15 @@ def training_statistics(
         return stats
 
 
+def _save_all(items: list[tuple[Path, RowStatistics]]) -> None:
+    """Save each statistics to its path, two at a time (a pass's dozen Grams of 200 MB took a
+    third longer one after another: each waits for its fsync)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(min(2, max(len(items), 1))) as pool:
+        list(pool.map(lambda item: item[1].save(item[0]), items))
+
+
 @dataclass
 class PrepareSummary:
     """What :func:`prepare` did: Grams built and found, jobs without a shared Gram."""
@@ -304,9 +313,8 @@ def prepare(cfgs: list[dict], progress: bool = True) -> PrepareSummary:
             progress,
             base_index=b["base_index"],
         )
-        for path, st in zip(todo, stats, strict=True):
-            st.save(path)
-        del stats, st  # before the next pass: never two passes' statistics in memory
+        _save_all(list(zip(todo, stats, strict=True)))
+        del stats  # before the next pass: never two passes' statistics in memory
         built += len(todo)
         images.setdefault(str(b["dataset"].root), set()).update(*todo.values())
         if b["base_index"] is None:

@@ -258,8 +258,9 @@ def _design_chunk(p: _Pass, band, r: int, i0: int, i1: int, buf: np.ndarray) -> 
     Returns
     -------
     (x, mu, m)
-        ``x`` float (k, C, F + 2): the rows; ``mu`` (k, F + 2) each image's shift (rounded to
-        the GEMM's precision, 0 for the ones column); ``m`` bool (k, C) the valid patches.
+        ``x`` float (k, C, F + 2): the rows, zero on invalid patches; ``mu`` (k, F + 2) each
+        image's shift (rounded to the GEMM's precision, 0 for the ones column); ``m`` bool
+        (k, C) the valid patches.
     """
     from replication.features.context import rows_design
 
@@ -268,10 +269,13 @@ def _design_chunk(p: _Pass, band, r: int, i0: int, i1: int, buf: np.ndarray) -> 
     u[..., f] = 1.0
     u[..., f + 1] = p.target[i0:i1, r]
     m = p.valid[i0:i1, r]
+    if not m.all():
+        u[~m] = 0.0  # invalid patches: zero rows, in the means and in the products
     # each image is centred on its own valid mean, so the float32 products see the smallest
     # values (column by column, so a column's shift does not depend on the others); the
-    # offsets go back in exactly in _add_products
-    mu = np.einsum("kcf,kc->kf", u, m, dtype=np.float64)
+    # offsets go back in exactly in _add_products. Summed over the patch axis, which is not
+    # the innermost: one float64 sum per column, patch after patch.
+    mu = u.sum(axis=1, dtype=np.float64)
     mu = (mu / np.maximum(m.sum(axis=1), 1)[:, None]).astype(p.dtype)
     mu[:, f] = 0.0  # the ones column stays one
     return u, mu, m
@@ -285,8 +289,9 @@ def _add_products(acc: np.ndarray, x, mu, m, a: np.ndarray, prod: np.ndarray) ->
     ----------
     acc : np.ndarray of float64, shape (F + 2, F + 2)
     x, mu, m
-        A chunk's rows, shifts and valid patches (:func:`_design_chunk`); column F of ``x`` is
-        the ones column. ``x`` is centred in place.
+        A chunk's rows (zero on invalid patches), shifts and valid patches
+        (:func:`_design_chunk`); column F of ``x`` is the ones column. ``x`` is centred in
+        place.
     a : np.ndarray of float64, shape (k, F + 2)
         Each image's offset from the common shift (0 for the ones column).
     prod : np.ndarray, shape (F + 2, F + 2)
@@ -304,7 +309,8 @@ def _add_products(acc: np.ndarray, x, mu, m, a: np.ndarray, prod: np.ndarray) ->
     for j in range(x.shape[0]):
         u = x[j]  # centred image by image, so that the GEMM reads it from cache
         u -= mu[j]
-        u *= m[j][:, None]  # invalid patches: zero rows (exact: x * 1 and x * 0)
+        if not m[j].all():
+            u[~m[j]] = 0.0  # invalid patches stay zero rows
         np.matmul(u.T, u, out=prod)
         np.add(acc, prod, out=acc)
         c[j] = prod[:, f1]
@@ -471,10 +477,13 @@ def _fill_rows(p: _Pass, src, rows: tuple[int, int], out: _Collect, window_bytes
         sets = out.files("r+")
         n_sets = len(sets.sets)
         bufs = _row_buffers(p, src.shape[3], n_sets)
-        for r in range(*rows):
-            window.advance(r)
-            acc, shift = _row_sums(p, window, band_ref, r, bufs)
-            sets.put(r, _set_parts(p, acc, shift, n_sets, bufs.sums))
+        try:
+            for r in range(*rows):
+                window.advance(r)
+                acc, shift = _row_sums(p, window, band_ref, r, bufs)
+                sets.put(r, _set_parts(p, acc, shift, n_sets, bufs.sums))
+        finally:
+            window.close()
         sets.flush()
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -141,3 +142,118 @@ def test_extract_command(ds, tmp_path, monkeypatch, capsys):
     assert "3 computed, 0 already cached" in capsys.readouterr().out
     assert extract(tmp_path, tmp_path / "c", workers=1) == 0
     assert "0 computed, 3 already cached" in capsys.readouterr().out
+
+
+def _npy_header(arr: np.ndarray, version=None) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, arr, version=version)
+    return buf.getvalue()[: len(buf.getvalue()) - arr.nbytes]
+
+
+def test_the_header_np_save_writes_is_recognised_without_parsing(monkeypatch, tmp_path):
+    shape = (3, 5, 7, 36)
+    p = tmp_path / "e.npy"
+    np.save(p, np.zeros(shape, np.float32))
+
+    def no_parse(*a, **k):
+        raise AssertionError("parsed a header np.save wrote")
+
+    monkeypatch.setattr(np.lib.format, "read_array_header_1_0", no_parse)
+    with open(p, "rb") as f:
+        assert cache._header_matches(f, shape)
+        assert f.tell() == len(_npy_header(np.zeros(shape, np.float32)))
+    out = np.empty((2, 7, 36), np.float32)
+    assert cache._read_rows(p, shape, 1, 2, out)
+    np.testing.assert_array_equal(out, 0.0)
+
+
+@pytest.mark.parametrize(
+    "arr, version, matches",
+    [
+        (np.zeros((3, 5, 7, 36), np.float32), None, True),
+        (np.zeros((3, 5, 7, 36), np.float32), (2, 0), True),  # another version: parsed
+        (np.zeros((3, 5, 7, 36), ">f4"), None, False),
+        (np.zeros((3, 5, 7, 36), np.float64), None, False),
+        (np.asfortranarray(np.zeros((3, 5, 7, 36), np.float32)), None, False),
+        (np.zeros((3, 5, 7, 35), np.float32), None, False),
+        (np.zeros((3, 5, 36, 7), np.float32), None, False),
+    ],
+)
+def test_a_header_matches_exactly_when_it_describes_the_array(arr, version, matches):
+    import io
+
+    f = io.BytesIO(_npy_header(arr, version) + b"\0" * 8)
+    assert cache._header_matches(f, (3, 5, 7, 36)) is matches
+    if matches:  # left at the first data byte
+        assert f.tell() == len(_npy_header(arr, version))
+
+
+def _window_rows(window, n_rows: int, n_scales: int) -> np.ndarray:
+    """Every row of every scale of every image, read through ``window`` in order."""
+    rows = []
+    for r in range(n_rows):
+        window.advance(r)
+        rows.append([window.row(si, r).copy() for si in range(n_scales)])
+    return np.stack([np.stack(x, axis=1) for x in rows], axis=2)  # (N, S, R, C, B)
+
+
+@pytest.mark.parametrize("keep", [None, 0, 2])  # all kept open, none, two of three
+def test_a_row_window_reads_the_entries_and_repairs_one_damaged_meanwhile(ds, tmp_path, keep,
+                                                                          monkeypatch):  # fmt: skip
+    s = FeatureSettings()
+    c = tmp_path / "c"
+    good = cache.load_energies(ds, ds.stems, s, c, workers=1, progress=False)
+    src = cache.open_energies(ds, ds.stems, s, c, workers=1, progress=False)
+    opened = []
+    real_init = cache._OpenEntries.__init__
+
+    def init(self, *a):
+        real_init(self, *a)
+        if keep is not None:
+            self.keep = keep
+        opened.append(self)
+
+    monkeypatch.setattr(cache._OpenEntries, "__init__", init)
+    window = src.window(s.scales, 1 << 30)
+    window.advance(0)
+    n_open = len(opened[0].files)
+    assert n_open == (3 if keep is None else keep)
+    # entry 1 damaged after the window opened it: its later rows are read short
+    src.paths[1].write_bytes(src.paths[1].read_bytes()[:300])
+    got = _window_rows(window, 6, len(s.scales))
+    np.testing.assert_array_equal(got, good)
+    assert cache._is_complete(src.paths[1], good.shape[1:])  # rewritten whole
+    window.close()
+    assert not opened[0].files
+
+
+def test_a_row_window_closes_its_files_when_a_row_fails(ds, tmp_path, monkeypatch):
+    import replication.normal_equations as ne
+
+    s = FeatureSettings()
+    c = tmp_path / "c"
+    cache.load_energies(ds, ds.stems, s, c, workers=1, progress=False)
+    src = cache.open_energies(ds, ds.stems, s, c, workers=1, progress=False)
+    opened = []
+    real_init = cache._OpenEntries.__init__
+
+    def init(self, *a):
+        real_init(self, *a)
+        opened.append(self)
+
+    def row_sums(p, window, band_ref, r, bufs):
+        if r == 1:
+            raise RuntimeError("boom")
+        return None, None
+
+    monkeypatch.setattr(cache._OpenEntries, "__init__", init)
+    monkeypatch.setattr(ne, "_row_sums", row_sums)
+    monkeypatch.setattr(ne, "_row_buffers", lambda *a: SimpleNamespace(sums=None))
+    monkeypatch.setattr(ne, "_set_parts", lambda *a: None)
+    p = SimpleNamespace(scales=s.scales, reference=np.zeros((3, 6, 7, 36), np.float32))
+    out = SimpleNamespace(files=lambda mode: SimpleNamespace(sets=[], put=lambda *a: None))
+    with pytest.raises(RuntimeError, match="boom"):
+        ne._fill_rows(p, src, (0, 3), out, 1 << 30)
+    assert len(opened) == 1 and not opened[0].files

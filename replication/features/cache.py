@@ -16,6 +16,7 @@ import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -89,7 +90,17 @@ def _is_complete(path: Path, shape: tuple[int, ...]) -> bool:
 
 
 def _header_matches(f, shape: tuple[int, ...]) -> bool:
-    """Read the ``.npy`` header of the open file ``f``: a C-order float32 array of ``shape``?"""
+    """Read the ``.npy`` header of the open file ``f``: a C-order float32 array of ``shape``?
+
+    ``f`` is left at the first data byte when it is. A header byte for byte as ``np.save``
+    writes it for such an array is recognised without parsing it (numpy's parser evaluates
+    the header's text: about 80 us, for every row of every image a Gram pass reads); any other
+    header is parsed.
+    """
+    expected = _saved_header(tuple(int(n) for n in shape))
+    if f.read(len(expected)) == expected:
+        return True
+    f.seek(0)
     version = np.lib.format.read_magic(f)
     read_header = (
         np.lib.format.read_array_header_1_0
@@ -98,6 +109,18 @@ def _header_matches(f, shape: tuple[int, ...]) -> bool:
     )
     hshape, fortran, dtype = read_header(f)
     return tuple(hshape) == tuple(shape) and dtype == np.float32 and not fortran
+
+
+@functools.lru_cache(maxsize=16)
+def _saved_header(shape: tuple[int, ...]) -> bytes:
+    """The magic and header ``np.save`` writes for a C-order float32 array of ``shape``."""
+    import io
+
+    buf = io.BytesIO()
+    d = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float32)), "fortran_order": False,
+         "shape": shape}  # fmt: skip
+    np.lib.format.write_array_header_1_0(buf, d)
+    return buf.getvalue()
 
 
 def _write_atomic(path: Path, arr: np.ndarray) -> None:
@@ -369,12 +392,91 @@ class CachedEnergies:
             if sum(wider) * row_bytes <= budget:
                 slots = wider
 
+        entries = _OpenEntries(self.paths, self.grid)
+
         def read(si: int, r: int, out: np.ndarray) -> None:
-            for i, path in enumerate(self.paths):
-                if not _read_rows(path, self.grid, si, r, out[i]):
+            for i in range(len(self.paths)):
+                if not entries.read_rows(i, si, r, out[i]):
+                    entries.forget(i)  # the repaired entry is a new file: opened anew
                     out[i] = self._repair(i)[si, r]
 
-        return RowWindow(len(self.stems), n_c, n_b, scales, n_r, read, slots)
+        return RowWindow(len(self.stems), n_c, n_b, scales, n_r, read, slots, entries.close)
+
+
+class _OpenEntries:
+    """Cache entries kept open for many reads of a few rows each (a row window reads one row
+    of one scale of every image at a time: opening the file and checking its header each time
+    cost five times the read).
+
+    An entry is checked as :func:`_read_rows` checks it (header, size) when it is opened; a read
+    that comes up short afterwards fails. At most half the process's open-file limit is kept
+    open (minus a margin); entries beyond it are opened for each read. :meth:`close` closes
+    them all.
+    """
+
+    def __init__(self, paths: Sequence[Path], shape: tuple[int, ...]):
+        self.paths, self.shape = list(paths), tuple(shape)
+        self.files: dict[int, tuple[Any, int]] = {}  # i -> (file, first data byte)
+        try:
+            import resource
+
+            soft = resource.getrlimit(resource.RLIMIT_NOFILE)[0]
+            soft = 1 << 16 if soft == resource.RLIM_INFINITY else soft
+        except (ImportError, OSError, ValueError):
+            soft = 256
+        self.keep = max(0, soft // 2 - 64)
+
+    def _file(self, i: int) -> tuple[Any, int] | None:
+        """Entry ``i`` open and checked, and its first data byte (None: not a whole entry)."""
+        if i in self.files:
+            return self.files[i]
+        try:
+            f = open(self.paths[i], "rb", buffering=0)  # noqa: SIM115 (kept open: close())
+        except OSError:
+            return None
+        try:
+            ok = _header_matches(f, self.shape)
+            start = f.tell()
+            ok = ok and os.fstat(f.fileno()).st_size == start + int(np.prod(self.shape)) * 4
+        except (OSError, ValueError, EOFError):
+            ok = False
+        if not ok:
+            f.close()
+            return None
+        self.files[i] = (f, start)
+        return self.files[i]
+
+    def read_rows(self, i: int, si: int, lo: int, out: np.ndarray) -> bool:
+        """:func:`_read_rows` of entry ``i``, through its open file when it is kept open."""
+        if len(self.files) >= self.keep and i not in self.files:
+            return _read_rows(self.paths[i], self.shape, si, lo, out)
+        opened = self._file(i)
+        if opened is None:
+            return False
+        f, start = opened
+        row_bytes = int(np.prod(self.shape[2:])) * 4
+        buf = memoryview(out).cast("B")
+        try:
+            f.seek(start + (si * self.shape[1] + lo) * row_bytes)
+            got = 0
+            while got < buf.nbytes:  # a raw read may return less than asked
+                n = f.readinto(buf[got:])
+                if not n:
+                    return False
+                got += n
+        except (OSError, ValueError):
+            return False
+        return True
+
+    def forget(self, i: int) -> None:
+        """Close entry ``i`` (it is about to be rewritten)."""
+        opened = self.files.pop(i, None)
+        if opened is not None:
+            opened[0].close()
+
+    def close(self) -> None:
+        for i in list(self.files):
+            self.forget(i)
 
 
 def open_energies(

@@ -111,10 +111,12 @@ class RowWindow(Band):
         ``out`` (N, C, B) float32.
     slots : sequence of int, optional
         Slots per scale, each clamped to ``[3, 2 s + 1]`` and to R (default ``2 s + 1``).
+    close : callable, optional
+        Called by :meth:`close` (e.g. to close the files ``read`` keeps open).
     """
 
     def __init__(self, n_images: int, n_cols: int, n_base: int, scales, n_rows: int, read,
-                 slots=None):  # fmt: skip
+                 slots=None, close=None):  # fmt: skip
         self.scales = tuple(int(s) for s in scales)
         want = [2 * s + 1 for s in self.scales] if slots is None else [int(k) for k in slots]
         self.slots = [
@@ -122,7 +124,7 @@ class RowWindow(Band):
         ]
         parts = [np.empty((n_images, k, n_cols, n_base), np.float32) for k in self.slots]
         super().__init__(parts, [0] * len(parts), n_rows)
-        self._read = read
+        self._read, self._close = read, close
         self.where: list[dict[int, int]] = [{} for _ in parts]  # per scale: grid row -> slot
         self.row_reads = 0  # rows read so far (one row of one scale of every image each)
 
@@ -145,11 +147,17 @@ class RowWindow(Band):
                 where[r] = slot
                 self.row_reads += 1
 
+    def close(self) -> None:
+        """Release what the reader holds (nothing is read after this)."""
+        if self._close is not None:
+            self._close()
+
     def images(self, i0: int, i1: int) -> RowWindow:
         """Images ``i0 .. i1 - 1`` (views of the same slots)."""
         view = object.__new__(RowWindow)
         Band.__init__(view, [p[i0:i1] for p in self.parts], self.lo, self.n_rows)
         view.scales, view.slots, view.where, view._read = self.scales, self.slots, self.where, None
+        view._close = None
         return view
 
     def holds(self, row: int, scales) -> bool:
