@@ -34,10 +34,12 @@ from replication.normal_equations import RowStatistics, inverse_target
 
 __all__ = ["PREDICT_CHUNK", "RowModels", "solve_rows"]
 
-#: Images predicted at once (:meth:`RowModels.predict_energies`): their float64 energies
-#: (~0.1 GB) are converted once. A caller that streams images reads them in chunks of this
-#: size, so each image's arithmetic is the same however many images there are.
-PREDICT_CHUNK = 8
+#: Images predicted at once (:meth:`RowModels.predict_energies`). One: an image's float64
+#: energies (14 MB on the Make3D grid) stay in the last-level cache from their conversion to the
+#: products that read them; eight at a time (110 MB) took 1.5-1.9 x as long. Each image's
+#: arithmetic is the same whatever the chunk. A caller that streams images reads them in chunks
+#: of this size.
+PREDICT_CHUNK = 1
 #: Significant digits kept of a row's condition estimate: LAPACK's estimate (``dpocon``) of the
 #: same factor differs in its last bits from one process to the next (it depends on where its
 #: workspace lands in memory), so a run records it rounded, the same in every process.

@@ -182,6 +182,22 @@ def test_prediction_from_energies_equals_the_design_path():
         sub.predict_energies(test)
 
 
+@pytest.mark.parametrize("chunk", [2, 5])
+def test_a_prediction_does_not_depend_on_how_many_images_are_predicted_at_once(monkeypatch, chunk):
+    import replication.model as model_module
+
+    rng = np.random.default_rng(7)
+    energies = rng.random((20, 3, 6, 9, 4), dtype=np.float32) * 50 + 3
+    y = rng.normal(2.0, 0.5, (20, 6, 9))
+    idx = np.array([0, 1, 3])
+    model = solve_rows(energy_row_statistics(energies[..., idx], y, np.ones((20, 6, 9), bool)))
+    test = rng.random((5, 3, 6, 9, 4), dtype=np.float32) * 50 + 3
+    one = model.predict_energies(test, base_index=idx)
+    monkeypatch.setattr(model_module, "PREDICT_CHUNK", chunk)
+    many = model.predict_energies(test, base_index=idx)
+    assert one.tobytes() == many.tobytes()  # same bits
+
+
 def test_membership_groups_by_hand():
     m = np.array(
         [
