@@ -199,6 +199,40 @@ def test_oracle_is_positive_on_a_textured_grid() -> None:
     assert blocks["laina_c1"]["oracle"]["rms_m"] > 0.1  # nearest gt against bilinear pred
 
 
+def test_an_oracle_is_scored_once_per_protocol_and_ground_truth(monkeypatch) -> None:
+    """A second run on the same ground truth reuses the oracle, and gets the one a fresh
+    process would score; another ground truth (one byte of it) or protocol scores its own."""
+    import replication.evaluation.protocols as protocols
+
+    rng = np.random.default_rng(2)
+    gt = rng.uniform(2, 60, (3, 5, 7))
+    pred_a, pred_b = rng.uniform(2, 60, (2, 3, 5, 7))
+    monkeypatch.setattr(protocols, "_ORACLES", {})
+    first = score_protocols(pred_a, gt)
+    monkeypatch.setattr(protocols, "_ORACLES", {})
+    fresh_b = score_protocols(pred_b, gt)
+    calls = []
+    real = protocols._score
+    monkeypatch.setattr(
+        protocols, "_score", lambda p, preds, d: calls.append(len(preds)) or real(p, preds, d)
+    )
+    again_b = score_protocols(pred_b, gt)
+    assert again_b == fresh_b and calls == [1] * len(again_b)  # no oracle scored again
+    assert {k: b["oracle"] for k, b in first.items()} == {
+        k: b["oracle"] for k, b in again_b.items()
+    }
+    again_b["laina_c1"]["oracle"]["rel"] = -1.0  # a caller's edit does not reach the memo
+    assert score_protocols(pred_b, gt) == fresh_b
+    calls.clear()
+    other = gt.copy()
+    other[1, 2, 3] = np.nextafter(other[1, 2, 3], 100.0)
+    score_protocols(pred_b, other)
+    assert calls == [2] * len(again_b)
+    calls.clear()
+    score_protocols(pred_b, gt, (_proto("laina_c1", (9, 9)),))
+    assert calls == [2]
+
+
 def test_grid_larger_than_the_map_is_not_scored() -> None:
     b = score_protocol(_proto("laina_c1", (4, 4)), np.ones((1, 5, 3)), np.ones((1, 5, 3)))
     assert b["scored"] is False and b["rel"] is None and "antialias" in b["reason"]

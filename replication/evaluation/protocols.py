@@ -262,20 +262,46 @@ def score_protocols(
     prediction is the ground-truth grid itself (None if some stored cell is not finite and
     > 0). It is the protocol's floor for any per-cell predictor: a protocol that resizes
     ground truth and prediction by different rules (``laina_c1``: nearest against bilinear)
-    does not score a perfect grid prediction as zero.
+    does not score a perfect grid prediction as zero. It depends on the protocol and the ground
+    truth alone, so it is scored once per process for each (protocol, every byte of ``depth``).
     """
     protocols = load_protocols() if protocols is None else protocols
     depth = np.asarray(depth, dtype=np.float64)
     exact = bool(np.all(np.isfinite(depth)) and np.all(depth > 0))
     pred = np.asarray(pred, dtype=np.float64)
     _check_pred(pred, depth)
+    digest = _digest(depth) if exact else None
     out = {}
     for p in protocols:
-        # the oracle is scored in the same pass over the ground-truth maps
-        blocks = _score(p, [pred, depth] if exact else [pred], depth)
+        key = (repr(p), digest)
+        known = _ORACLES.get(key) if exact else None
+        if exact and known is None:
+            # the oracle is scored in the same pass over the ground-truth maps
+            blocks = _score(p, [pred, depth], depth)
+            known = ({k: blocks[1][k] for k in PROTOCOL_METRICS} if blocks[0]["scored"] else None,)
+            while len(_ORACLES) >= _ORACLES_KEPT:
+                del _ORACLES[next(iter(_ORACLES))]  # the oldest
+            _ORACLES[key] = known
+        else:
+            blocks = _score(p, [pred], depth)
         block = blocks[0]
-        block["oracle"] = (
-            {k: blocks[1][k] for k in PROTOCOL_METRICS} if exact and block["scored"] else None
-        )
+        oracle = known[0] if known is not None else None
+        block["oracle"] = dict(oracle) if exact and block["scored"] and oracle else None
         out[p.name] = block
     return out
+
+
+#: Oracle blocks already scored in this process, by (protocol, ground truth): the oracle does not
+#: depend on the prediction, and every run of a sweep scores the same test set's.
+_ORACLES: dict[tuple[str, str], tuple[dict[str, float] | None]] = {}
+_ORACLES_KEPT = 16
+
+
+def _digest(depth: np.ndarray) -> str:
+    """sha256 of a ground-truth array's shape, dtype and every byte."""
+    import hashlib
+
+    a = np.ascontiguousarray(depth)
+    h = hashlib.sha256(f"{a.shape}|{a.dtype.str}|".encode())
+    h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
