@@ -216,17 +216,27 @@ def test_a_row_window_reads_the_entries_and_repairs_one_damaged_meanwhile(ds, tm
         opened.append(self)
 
     monkeypatch.setattr(cache._OpenEntries, "__init__", init)
+    repairs = []
+    real_repair = cache.CachedEnergies._repair
+    monkeypatch.setattr(
+        cache.CachedEnergies, "_repair", lambda self, i: repairs.append(i) or real_repair(self, i)
+    )
+    # entry 2 one float too long before the window opens it: not a whole entry
+    src.paths[2].write_bytes(src.paths[2].read_bytes() + b"\0" * 4)
     window = src.window(s.scales, 1 << 30)
     window.advance(0)
-    n_open = len(opened[0].files)
-    assert n_open == (3 if keep is None else keep)
+    assert repairs == [2]
+    assert len(opened[0].files) == (3 if keep is None else keep)
     # entry 1 damaged after the window opened it: its later rows are read short
     src.paths[1].write_bytes(src.paths[1].read_bytes()[:300])
     got = _window_rows(window, 6, len(s.scales))
     np.testing.assert_array_equal(got, good)
+    assert repairs == [2, 1]  # each once: the rewritten entry is read, not repaired again
     assert cache._is_complete(src.paths[1], good.shape[1:])  # rewritten whole
     window.close()
     assert not opened[0].files
+    with pytest.raises(RuntimeError, match="after close"):
+        window.advance(0)  # rows long evicted: read again
 
 
 def test_a_row_window_closes_its_files_when_a_row_fails(ds, tmp_path, monkeypatch):

@@ -231,6 +231,10 @@ def test_an_oracle_is_scored_once_per_protocol_and_ground_truth(monkeypatch) -> 
     calls.clear()
     score_protocols(pred_b, gt, (_proto("laina_c1", (9, 9)),))
     assert calls == [2]
+    calls.clear()  # other BLAS threads round the resize's products otherwise: scored anew
+    monkeypatch.setattr(protocols, "_blas_threads", lambda: "[('openblas', 7)]")
+    score_protocols(pred_b, gt)
+    assert calls == [2] * len(again_b)
 
 
 def test_grid_larger_than_the_map_is_not_scored() -> None:

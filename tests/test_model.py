@@ -192,10 +192,47 @@ def test_a_prediction_does_not_depend_on_how_many_images_are_predicted_at_once(m
     idx = np.array([0, 1, 3])
     model = solve_rows(energy_row_statistics(energies[..., idx], y, np.ones((20, 6, 9), bool)))
     test = rng.random((5, 3, 6, 9, 4), dtype=np.float32) * 50 + 3
+    logs = []  # the float64 log depths, before they are rounded to float32 metres
+    real = RowModels._to_depth
+    monkeypatch.setattr(
+        RowModels, "_to_depth", lambda self, y: logs.append(y.copy()) or real(self, y)
+    )
     one = model.predict_energies(test, base_index=idx)
     monkeypatch.setattr(model_module, "PREDICT_CHUNK", chunk)
     many = model.predict_energies(test, base_index=idx)
-    assert one.tobytes() == many.tobytes()  # same bits
+    assert one.tobytes() == many.tobytes() and logs[0].tobytes() == logs[1].tobytes()  # same bits
+
+
+def test_each_images_mean_is_the_patch_after_patch_float64_sum_of_its_valid_rows():
+    """The shift of every image's products (``_design_chunk``), byte for byte: the valid rows'
+    float64 sum in patch order (as ``np.einsum`` took it), over their count, in float32; the
+    invalid rows are zero. The cached Grams were built with this arithmetic."""
+    import replication.normal_equations as ne
+    from replication.features.context import Band, column_means, rows_design
+
+    rng = np.random.default_rng(8)
+    k, n_r, n_c, n_b = 12, 4, 305, 4
+    energies = rng.random((k, 3, n_r, n_c, n_b), dtype=np.float32) * 50 - 10
+    valid = rng.random((k, n_r, n_c)) > 0.15
+    valid[3, 2] = False  # an image without a valid patch in a row
+    y = rng.normal(-1.0, 3.0, (k, n_r, n_c))
+    cm = column_means(energies)
+    f = cm.shape[-1] * 19
+    groups = ne.membership_groups(np.ones((1, k), bool))
+    p = ne._Pass(y, valid, groups, ne._chunks(groups, k), cm, energies[0], cm[:1], None,
+                 (1, 3, 9), f, k, np.float32)  # fmt: skip
+    for r in range(n_r):
+        x, mu, _ = ne._design_chunk(
+            p, Band.whole(energies), r, 0, k, np.empty((k, n_c, f + 2), np.float32)
+        )
+        u = np.empty((k, n_c, f + 2), np.float32)
+        rows_design(energies, r, None, (1, 3, 9), cm, u[..., :f])
+        u[..., f], u[..., f + 1] = 1.0, y[:, r]
+        want = np.einsum("kcf,kc->kf", u, valid[:, r], dtype=np.float64)
+        want = (want / np.maximum(valid[:, r].sum(axis=1), 1)[:, None]).astype(np.float32)
+        want[:, f] = 0.0
+        assert mu.tobytes() == want.tobytes()
+        assert not x[~valid[:, r]].any()
 
 
 def test_membership_groups_by_hand():

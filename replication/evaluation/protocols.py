@@ -262,15 +262,17 @@ def score_protocols(
     prediction is the ground-truth grid itself (None if some stored cell is not finite and
     > 0). It is the protocol's floor for any per-cell predictor: a protocol that resizes
     ground truth and prediction by different rules (``laina_c1``: nearest against bilinear)
-    does not score a perfect grid prediction as zero. It depends on the protocol and the ground
-    truth alone, so it is scored once per process for each (protocol, every byte of ``depth``).
+    does not score a perfect grid prediction as zero. It depends on the protocol, the ground
+    truth and the BLAS threads alone (the bilinear resize is a matrix product, whose last bits
+    depend on the threads), so a process keeps the oracles of its last 16 (protocol, every byte
+    of ``depth``, BLAS threads) and scores each of them once.
     """
     protocols = load_protocols() if protocols is None else protocols
     depth = np.asarray(depth, dtype=np.float64)
     exact = bool(np.all(np.isfinite(depth)) and np.all(depth > 0))
     pred = np.asarray(pred, dtype=np.float64)
     _check_pred(pred, depth)
-    digest = _digest(depth) if exact else None
+    digest = _digest(depth) + "|" + _blas_threads() if exact else None
     out = {}
     for p in protocols:
         key = (repr(p), digest)
@@ -291,10 +293,18 @@ def score_protocols(
     return out
 
 
-#: Oracle blocks already scored in this process, by (protocol, ground truth): the oracle does not
-#: depend on the prediction, and every run of a sweep scores the same test set's.
+#: Oracle blocks already scored in this process, by (protocol, ground truth and BLAS threads):
+#: the oracle does not depend on the prediction, and every run of a sweep scores the same test
+#: set's.
 _ORACLES: dict[tuple[str, str], tuple[dict[str, float] | None]] = {}
 _ORACLES_KEPT = 16
+
+
+def _blas_threads() -> str:
+    """Each loaded BLAS/OpenMP library's API and thread count, as text."""
+    from threadpoolctl import threadpool_info
+
+    return repr(sorted((i.get("internal_api"), i.get("num_threads")) for i in threadpool_info()))
 
 
 def _digest(depth: np.ndarray) -> str:

@@ -94,8 +94,8 @@ def _header_matches(f, shape: tuple[int, ...]) -> bool:
 
     ``f`` is left at the first data byte when it is. A header byte for byte as ``np.save``
     writes it for such an array is recognised without parsing it (numpy's parser evaluates
-    the header's text: about 80 us, for every row of every image a Gram pass reads); any other
-    header is parsed.
+    the header's text, some 30 times as long as comparing its bytes; a Gram pass reads a few
+    rows of every image for every grid row); any other header is parsed.
     """
     expected = _saved_header(tuple(int(n) for n in shape))
     if f.read(len(expected)) == expected:

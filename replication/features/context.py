@@ -90,6 +90,10 @@ class Band:
         return self.parts[si][:, r - self.lo[si]]
 
 
+def _read_after_close(si: int, r: int, out: np.ndarray) -> None:
+    raise RuntimeError("row window read after close()")
+
+
 class RowWindow(Band):
     """The rows of each scale that the designs of grid rows taken in order read, held in a few
     slots and read as they are first needed.
@@ -148,9 +152,10 @@ class RowWindow(Band):
                 self.row_reads += 1
 
     def close(self) -> None:
-        """Release what the reader holds (nothing is read after this)."""
+        """Release what the reader holds; a later :meth:`advance` that must read raises."""
         if self._close is not None:
             self._close()
+        self._read = _read_after_close
 
     def images(self, i0: int, i1: int) -> RowWindow:
         """Images ``i0 .. i1 - 1`` (views of the same slots)."""
