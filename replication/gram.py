@@ -224,8 +224,8 @@ def training_statistics(
 
 
 def _save_all(items: list[tuple[Path, RowStatistics]]) -> None:
-    """Save each statistics to its path, two at a time (a pass's dozen Grams of 200 MB took a
-    third longer one after another: each waits for its fsync)."""
+    """Save each statistics to its path, two at a time: a pass's dozen Grams of 200 MB each took
+    about 1.5 times as long one after another (each write waits for its fsync)."""
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(min(2, max(len(items), 1))) as pool:

@@ -269,19 +269,36 @@ def _read_rows(path: Path, shape: tuple[int, ...], si: int, lo: int, out: np.nda
     """Read grid rows ``lo .. lo + len(out) - 1`` of scale index ``si`` of the entry at ``path``
     (a float32 ``shape`` = (S, R, C, B) array) into ``out`` (C-contiguous); False if the entry
     is missing, unreadable, or not a whole array of ``shape``."""
-    row_bytes = int(np.prod(shape[2:])) * 4
     try:
         with open(path, "rb") as f:
-            if not _header_matches(f, shape):
-                return False
-            start = f.tell()
-            if os.fstat(f.fileno()).st_size != start + int(np.prod(shape)) * 4:
-                return False
-            f.seek(start + (si * shape[1] + lo) * row_bytes)
-            buf = memoryview(out).cast("B")
-            return f.readinto(buf) == buf.nbytes
+            start = _data_start(f, shape)
+            return start is not None and _read_span(f, start, shape, si, lo, out)
     except (OSError, ValueError, EOFError):
         return False
+
+
+def _data_start(f, shape: tuple[int, ...]) -> int | None:
+    """The first data byte of the entry open as ``f`` if it is a whole float32 array of
+    ``shape`` (its header and its size), else None."""
+    if not _header_matches(f, shape):
+        return None
+    start = f.tell()
+    return start if os.fstat(f.fileno()).st_size == start + int(np.prod(shape)) * 4 else None
+
+
+def _read_span(f, start: int, shape: tuple[int, ...], si: int, lo: int, out: np.ndarray) -> bool:
+    """:func:`_read_rows` from the entry open as ``f`` whose data begin at byte ``start``;
+    False if it ends first."""
+    row_bytes = int(np.prod(shape[2:])) * 4
+    f.seek(start + (si * shape[1] + lo) * row_bytes)
+    buf = memoryview(out).cast("B")
+    got = 0
+    while got < buf.nbytes:  # a raw read may return less than asked
+        n = f.readinto(buf[got:])
+        if not n:
+            return False
+        got += n
+    return True
 
 
 class CachedEnergies:
@@ -435,12 +452,10 @@ class _OpenEntries:
         except OSError:
             return None
         try:
-            ok = _header_matches(f, self.shape)
-            start = f.tell()
-            ok = ok and os.fstat(f.fileno()).st_size == start + int(np.prod(self.shape)) * 4
+            start = _data_start(f, self.shape)
         except (OSError, ValueError, EOFError):
-            ok = False
-        if not ok:
+            start = None
+        if start is None:
             f.close()
             return None
         self.files[i] = (f, start)
@@ -453,20 +468,10 @@ class _OpenEntries:
         opened = self._file(i)
         if opened is None:
             return False
-        f, start = opened
-        row_bytes = int(np.prod(self.shape[2:])) * 4
-        buf = memoryview(out).cast("B")
         try:
-            f.seek(start + (si * self.shape[1] + lo) * row_bytes)
-            got = 0
-            while got < buf.nbytes:  # a raw read may return less than asked
-                n = f.readinto(buf[got:])
-                if not n:
-                    return False
-                got += n
+            return _read_span(*opened, self.shape, si, lo, out)
         except (OSError, ValueError):
             return False
-        return True
 
     def forget(self, i: int) -> None:
         """Close entry ``i`` (it is about to be rewritten)."""
