@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import logging
+import stat
 import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -51,14 +52,34 @@ def _locked(path: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+#: The statistics this process read last and the identity of the file they came from (device,
+#: inode, size, modification time): the jobs of a sweep that one process runs one after another
+#: (a split seed's variants, next to each other in the sweep) solve sub-blocks of the same Gram.
+_last_read: list = [None]
+
+
 def _read(path: Path) -> RowStatistics | None:
-    if not path.is_file():
-        return None
+    """The statistics cached at ``path`` (None if there are none, or they do not load), their
+    arrays read-only; the same object as the last call's if the file is still the one read."""
     try:
-        return RowStatistics.load(path)
+        st = path.stat()
+    except OSError:
+        return None
+    if not stat.S_ISREG(st.st_mode):
+        return None
+    ident = (str(path.absolute()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    last = _last_read[0]
+    if last is not None and last[0] == ident:
+        return last[1]
+    _last_read[0] = None  # never two Grams held at once
+    try:
+        stats = RowStatistics.load(path)
     except (OSError, ValueError, KeyError, EOFError):
         log.warning("unreadable Gram cache %s: rebuilding it", path)
         return None
+    stats.freeze()  # shared by the jobs that read it
+    _last_read[0] = (ident, stats)
+    return stats
 
 
 def load_targets(dataset, stems: Iterable[str], target: str) -> tuple[np.ndarray, np.ndarray]:

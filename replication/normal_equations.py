@@ -71,6 +71,11 @@ class RowStatistics:
         """Write to ``path`` (.npz) atomically."""
         save_npz(path, **{k: getattr(self, k) for k in _STAT_FIELDS})
 
+    def freeze(self) -> None:
+        """Make every array read-only (for statistics that several users share)."""
+        for k in _STAT_FIELDS:
+            getattr(self, k).setflags(write=False)
+
     @classmethod
     def load(cls, path: Path) -> RowStatistics:
         with np.load(path) as z:

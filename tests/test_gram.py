@@ -119,3 +119,40 @@ def test_papers_split_never_draws_test134(two_sets, tmp_path):
         split = json.loads((tmp_path / f"s{cfg['split']['seed']}" / "split.json").read_text())
         assert not set(split["train"] + split["test"]) & set(TEST)
         assert {r["set"] for r in m["per_image"]} == {"train400"}
+
+
+def test_the_statistics_read_last_are_reused_while_their_file_is_the_one_read(
+    tmp_path, monkeypatch
+):
+    import os
+
+    import replication.gram as gram
+    from replication.normal_equations import RowStatistics
+
+    def stats(v: float) -> RowStatistics:
+        return RowStatistics(np.array([3]), np.full((1, 2), v), np.ones((1, 2)),
+                             np.full((1, 2, 2), v), np.zeros((1, 2)), np.zeros(1), np.zeros(1),
+                             np.zeros(1), np.ones(1))  # fmt: skip
+
+    monkeypatch.setattr(gram, "_last_read", [None])
+    loads = []
+    real = RowStatistics.load
+    monkeypatch.setattr(
+        RowStatistics, "load", classmethod(lambda cls, p: loads.append(p) or real(p))
+    )
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    stats(1.0).save(a)
+    stats(2.0).save(b)
+    first = gram._read(a)
+    assert gram._read(a) is first and loads == [a]  # read once
+    with pytest.raises(ValueError, match="read-only"):
+        first.gram[0, 0, 0] = 5.0  # shared: nobody may change it
+    assert gram._read(b).gram[0, 0, 0] == 2.0 and gram._read(a) is not first  # one held at a time
+    assert loads == [a, b, a]
+    stats(7.0).save(a)  # rewritten (a new file under the same name): read again
+    assert gram._read(a).gram[0, 0, 0] == 7.0 and loads == [a, b, a, a]
+    os.utime(a, ns=(1, 1))  # the same inode, its time changed: read again
+    gram._read(a)
+    assert loads == [a, b, a, a, a]
+    a.unlink()
+    assert gram._read(a) is None and gram._read(tmp_path) is None  # gone; a folder

@@ -8,5 +8,7 @@ defaults:
 hydra:
   sweeper:
     params:
-      cue: saxena_nb,canny,haze,texture_energy,texture_gradient,baseline
+      # seeds outermost: a seed's variants run next to each other, each solving a sub-block of
+      # the same Gram (a process reads it once for them)
       split.seed: 0,1,2,3,4
+      cue: saxena_nb,canny,haze,texture_energy,texture_gradient,baseline
