@@ -13,8 +13,10 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import logging
+import os
 import stat
 import sys
+import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,34 +54,40 @@ def _locked(path: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-#: The statistics this process read last and the identity of the file they came from (device,
-#: inode, size, modification time): the jobs of a sweep that one process runs one after another
-#: (a split seed's variants, next to each other in the sweep) solve sub-blocks of the same Gram.
+#: The statistics this process read last and the identity of the file they came from (path,
+#: device, inode, size, modification and change times, from the handle they were read through):
+#: the jobs of a sweep that one process runs one after another (a split seed's variants, next
+#: to each other in the sweep) solve sub-blocks of the same Gram.
 _last_read: list = [None]
 
 
-def _read(path: Path) -> RowStatistics | None:
+def _read(path: Path) -> tuple[RowStatistics | None, bool]:
     """The statistics cached at ``path`` (None if there are none, or they do not load), their
-    arrays read-only; the same object as the last call's if the file is still the one read."""
+    arrays read-only, and whether they are the last call's (the file is still the one read then:
+    not read again). Whatever else it returns, the statistics read before are let go."""
     try:
-        st = path.stat()
+        f = open(path, "rb")  # noqa: SIM115 (closed below, on every path)
     except OSError:
-        return None
-    if not stat.S_ISREG(st.st_mode):
-        return None
-    ident = (str(path.absolute()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
-    last = _last_read[0]
-    if last is not None and last[0] == ident:
-        return last[1]
-    _last_read[0] = None  # never two Grams held at once
-    try:
-        stats = RowStatistics.load(path)
-    except (OSError, ValueError, KeyError, EOFError):
-        log.warning("unreadable Gram cache %s: rebuilding it", path)
-        return None
+        _last_read[0] = None
+        return None, False
+    with f:
+        st = os.fstat(f.fileno())
+        ident = (str(path.absolute()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns,
+                 st.st_ctime_ns)  # fmt: skip
+        last = _last_read[0]
+        if last is not None and last[0] == ident:
+            return last[1], True
+        _last_read[0] = None  # never two Grams held at once
+        if not stat.S_ISREG(st.st_mode):
+            return None, False
+        try:
+            stats = RowStatistics.load(f)
+        except (OSError, ValueError, KeyError, EOFError):
+            log.warning("unreadable Gram cache %s: rebuilding it", path)
+            return None, False
     stats.freeze()  # shared by the jobs that read it
     _last_read[0] = (ident, stats)
-    return stats
+    return stats, False
 
 
 def load_targets(dataset, stems: Iterable[str], target: str) -> tuple[np.ndarray, np.ndarray]:
@@ -219,14 +227,19 @@ def training_statistics(
         Training stems.
     settings : FeatureSettings
     timer : StageTimer, optional
-        Times ``gram_cache_read`` or ``gram``.
+        Times ``gram_cache_read`` (looking for the cached statistics and reading them),
+        ``gram_reused`` instead when they are the ones this process read last, and ``gram``
+        (building them).
     """
     cache_dir = Path(cfg.get("cache_dir", ".cache"))
     path = statistics_path(cfg, cache_dir, dataset.fingerprint, train, bias_only)
     timed = timer or (lambda name: contextlib.nullcontext())
     with _locked(path.with_suffix(".lock")):
-        with timed("gram_cache_read"):
-            stats = _read(path)
+        w0, c0 = time.perf_counter(), time.process_time()
+        stats, reused = _read(path)
+        if timer is not None:
+            name = "gram_reused" if reused else "gram_cache_read"
+            timer.add(name, time.perf_counter() - w0, time.process_time() - c0)
         if stats is not None:
             return stats
         with timed("gram"):

@@ -77,7 +77,8 @@ class RowStatistics:
             getattr(self, k).setflags(write=False)
 
     @classmethod
-    def load(cls, path: Path) -> RowStatistics:
+    def load(cls, path) -> RowStatistics:
+        """Read from ``path`` (.npz), or a binary file open on one."""
         with np.load(path) as z:
             return cls(**{k: z[k] for k in _STAT_FIELDS})
 

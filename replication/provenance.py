@@ -119,6 +119,11 @@ class StageTimer:
         try:
             yield
         finally:
-            s = self.stages.setdefault(name, {"wall_s": 0.0, "cpu_s": 0.0})
-            s["wall_s"] += time.perf_counter() - w0
-            s["cpu_s"] += time.process_time() - c0
+            self.add(name, time.perf_counter() - w0, time.process_time() - c0)
+
+    def add(self, name: str, wall_s: float, cpu_s: float) -> None:
+        """Count ``wall_s`` and ``cpu_s`` seconds to stage ``name`` (for a stage named only once
+        it is over)."""
+        s = self.stages.setdefault(name, {"wall_s": 0.0, "cpu_s": 0.0})
+        s["wall_s"] += wall_s
+        s["cpu_s"] += cpu_s

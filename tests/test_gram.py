@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -134,25 +135,51 @@ def test_the_statistics_read_last_are_reused_while_their_file_is_the_one_read(
                              np.full((1, 2, 2), v), np.zeros((1, 2)), np.zeros(1), np.zeros(1),
                              np.zeros(1), np.ones(1))  # fmt: skip
 
+    def value(path):
+        got, reused = gram._read(path)
+        return None if got is None else float(got.gram[0, 0, 0]), reused
+
     monkeypatch.setattr(gram, "_last_read", [None])
-    loads = []
-    real = RowStatistics.load
-    monkeypatch.setattr(
-        RowStatistics, "load", classmethod(lambda cls, p: loads.append(p) or real(p))
-    )
     a, b = tmp_path / "a.npz", tmp_path / "b.npz"
     stats(1.0).save(a)
     stats(2.0).save(b)
-    first = gram._read(a)
-    assert gram._read(a) is first and loads == [a]  # read once
+    first, reused = gram._read(a)
+    assert not reused and gram._read(a) == (first, True)  # read once
     with pytest.raises(ValueError, match="read-only"):
         first.gram[0, 0, 0] = 5.0  # shared: nobody may change it
-    assert gram._read(b).gram[0, 0, 0] == 2.0 and gram._read(a) is not first  # one held at a time
-    assert loads == [a, b, a]
-    stats(7.0).save(a)  # rewritten (a new file under the same name): read again
-    assert gram._read(a).gram[0, 0, 0] == 7.0 and loads == [a, b, a, a]
-    os.utime(a, ns=(1, 1))  # the same inode, its time changed: read again
-    gram._read(a)
-    assert loads == [a, b, a, a, a]
+    assert value(b) == (2.0, False) and value(a) == (1.0, False)  # one held at a time
+    # rewritten as a new file under the same name, with the old file's times: read again
+    old = os.stat(a)
+    stats(7.0).save(a)
+    os.utime(a, ns=(old.st_atime_ns, old.st_mtime_ns))
+    assert value(a) == (7.0, False)
+    # rewritten in place, same size, its modification time put back (cp -p): read again
+    old = os.stat(a)
+    stats(8.0).save(tmp_path / "c.npz")
+    a.write_bytes((tmp_path / "c.npz").read_bytes())
+    os.utime(a, ns=(old.st_atime_ns, old.st_mtime_ns))
+    assert os.stat(a).st_ino == old.st_ino and os.stat(a).st_size == old.st_size
+    assert value(a) == (8.0, False) and value(a) == (8.0, True)
     a.unlink()
-    assert gram._read(a) is None and gram._read(tmp_path) is None  # gone; a folder
+    assert value(a) == (None, False) and gram._last_read == [None]  # gone: let go
+    assert value(b) == (2.0, False) and value(tmp_path) == (None, False)  # a folder
+    assert gram._last_read == [None]
+
+
+def test_a_run_times_reused_statistics_apart_from_read_ones(tmp_path, monkeypatch):
+    import replication.gram as gram
+    from replication.normal_equations import RowStatistics
+    from replication.provenance import StageTimer
+
+    monkeypatch.setattr(gram, "_last_read", [None])
+    path = tmp_path / "g.npz"
+    RowStatistics(np.array([3]), np.zeros((1, 2)), np.ones((1, 2)), np.zeros((1, 2, 2)),
+                  np.zeros((1, 2)), np.zeros(1), np.zeros(1), np.zeros(1),
+                  np.ones(1)).save(path)  # fmt: skip
+    monkeypatch.setattr(gram, "statistics_path", lambda *a, **k: path)
+    first, second = StageTimer(), StageTimer()
+    gram.training_statistics({"cache_dir": str(tmp_path)}, SimpleNamespace(fingerprint="x"), (),
+                             None, first)  # fmt: skip
+    gram.training_statistics({"cache_dir": str(tmp_path)}, SimpleNamespace(fingerprint="x"), (),
+                             None, second)  # fmt: skip
+    assert set(first.stages) == {"gram_cache_read"} and set(second.stages) == {"gram_reused"}

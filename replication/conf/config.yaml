@@ -1,6 +1,6 @@
 # One run: split -> features -> per-row least squares -> metrics, on one cue variant.
 #   python -m replication.run cue=haze split.seed=3
-#   python -m replication.run -m cue=glob(*) split.seed=0,1,2,3,4
+#   python -m replication.run -m split.seed=0,1,2,3,4 cue=glob(*)
 defaults:
   - dataset: synthetic
   - cue: saxena_nb
