@@ -301,10 +301,11 @@ _ORACLES_KEPT = 16
 
 
 def _blas_threads() -> str:
-    """Each loaded BLAS/OpenMP library's API and thread count, as text."""
-    from threadpoolctl import threadpool_info
+    """The BLAS/OpenMP libraries and their thread counts, as a run records them
+    (:func:`replication.provenance.threads`), as text."""
+    from replication.provenance import threads
 
-    return repr(sorted((i.get("internal_api"), i.get("num_threads")) for i in threadpool_info()))
+    return repr(threads()["blas"])
 
 
 def _digest(depth: np.ndarray) -> str:
