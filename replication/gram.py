@@ -66,20 +66,23 @@ def _read(path: Path) -> tuple[RowStatistics | None, bool]:
     arrays read-only, and whether they are the last call's (the file is still the one read then:
     not read again). Whatever else it returns, the statistics read before are let go."""
     try:
-        f = open(path, "rb")  # noqa: SIM115 (closed below, on every path)
+        # non-blocking: opening a named pipe for reading would wait for a writer
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except OSError:
         _last_read[0] = None
         return None, False
-    with f:
-        st = os.fstat(f.fileno())
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):  # a folder, a pipe, a device: not a cached Gram
+        os.close(fd)
+        _last_read[0] = None
+        return None, False
+    with os.fdopen(fd, "rb") as f:
         ident = (str(path.absolute()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns,
                  st.st_ctime_ns)  # fmt: skip
         last = _last_read[0]
         if last is not None and last[0] == ident:
             return last[1], True
         _last_read[0] = None  # never two Grams held at once
-        if not stat.S_ISREG(st.st_mode):
-            return None, False
         try:
             stats = RowStatistics.load(f)
         except (OSError, ValueError, KeyError, EOFError):

@@ -164,6 +164,9 @@ def test_the_statistics_read_last_are_reused_while_their_file_is_the_one_read(
     assert value(a) == (None, False) and gram._last_read == [None]  # gone: let go
     assert value(b) == (2.0, False) and value(tmp_path) == (None, False)  # a folder
     assert gram._last_read == [None]
+    assert value(b) == (2.0, False)
+    os.mkfifo(tmp_path / "pipe.npz")  # no writer: a blocking open would never return
+    assert value(tmp_path / "pipe.npz") == (None, False) and gram._last_read == [None]
 
 
 def test_a_run_times_reused_statistics_apart_from_read_ones(tmp_path, monkeypatch):
