@@ -54,7 +54,9 @@ def test_one_image_tested_three_times_decides_nothing() -> None:
     assert res.direction == "unclear" and res.outcome == TOO_FEW
     assert res.reason == f"too few images: n=1 < {MIN_IMAGES}"
     # two such comparisons (two environments) were once enough for "supported"
-    assert combine_verdicts([res, res]) == INCONCLUSIVE
+    strict = paired_compare_images(["x"] * 3, np.array([0.50, 0.51, 0.52]), np.full(3, 0.6),
+                                   confidence=1 - ALPHA / 2)  # fmt: skip
+    assert combine_verdicts([res, res], [strict, strict]) == INCONCLUSIVE
 
 
 @pytest.mark.parametrize("n", [1, 2, 5, 6, 9])
@@ -72,8 +74,11 @@ def test_at_the_minimum_agreeing_tests_decide() -> None:
     # CI [-1, -1]; sign: 10 of 10, p = 2 / 1024
     assert better.p_sign == pytest.approx(2 / 1024) and better.outcome == "a<b"
     assert worse.outcome == "a>b"
-    assert combine_verdicts([better, better]) == SUPPORTED
-    assert combine_verdicts([better, worse]) == NOT_SUPPORTED
+    # at 0.05 / 2 the sign test's p = 2 / 1024 still rejects: a contradiction of two
+    worse2 = paired_compare_images(_stems(n), np.ones(n), np.zeros(n), confidence=1 - ALPHA / 2)
+    better2 = paired_compare_images(_stems(n), np.zeros(n), np.ones(n), confidence=1 - ALPHA / 2)
+    assert combine_verdicts([better, better], [better2, better2]) == SUPPORTED
+    assert combine_verdicts([better, worse], [better2, worse2]) == NOT_SUPPORTED
     assert better.reason.startswith("a<b: CI [-1, -1] and sign p=0.002 agree")
 
 
@@ -122,7 +127,7 @@ def _frame(n_images: int, envs: tuple[str, ...]) -> pd.DataFrame:
             for cue, v in (("haze", 1.0), ("texture_energy", 1.1)):
                 rows.append({"cue": cue, "features": "default", "protocol": "random",
                              "seed": 0, "stem": f"{env}{i}", "category": env,
-                             "rms_ln": v})  # fmt: skip
+                             "rms_ln": v, "n_patches": 100})  # fmt: skip
     return pd.DataFrame(rows)
 
 

@@ -46,7 +46,7 @@ from replication.report.runs import (
     per_row_curve,
     timing_for,
 )
-from replication.report.stats import TIMING_CLOCK, TIMING_ROUNDS
+from replication.report.stats import MIN_IMAGES, TIMING_CLOCK, TIMING_ROUNDS
 
 PUB = load_published()
 CUES = ("saxena_nb", "canny", "haze", "texture_energy", "texture_gradient")
@@ -348,11 +348,18 @@ def test_one_environment_definition(real: dict) -> None:
     assert env_mask(pd.Series(["forest", "campus"]), "forest_campus")[0].sum() == 0
 
 
-def test_flags_follow_the_tolerance(real: dict) -> None:
+def test_flags_follow_the_tolerance(real: dict, monkeypatch: pytest.MonkeyPatch) -> None:
     rs = load_runs(real["runs"])
     raw = random_runs(real)
     envs = {v: k for k, v in PUB.environments.items()}
     cues = {PUB.label(c): c for c in PUB.variants}
+    # the fixture's environments have a few test images each: no cell bears a flag
+    for _, row in tables.table1(PUB, rs, "001", 0.10).iterrows():
+        env, cue = envs[row["Environment"]], cues[row["Variant"]]
+        n = min(m["metrics"][env]["n_images"] for m in raw if m["cue"] == cue)
+        assert n < MIN_IMAGES and row["Flag (default)"] == f"too few images (n={n} < {MIN_IMAGES})"
+    assert tables.largest_divergences(PUB, rs, "default").empty
+    monkeypatch.setattr(tables, "MIN_IMAGES", 1)  # the tolerance rule itself, on these runs
     for tol in (0.10, 0.30):
         t1 = tables.table1(PUB, rs, "001", tol)
         for _, row in t1.iterrows():
@@ -380,21 +387,28 @@ def test_claims_resample_images_not_seed_image_pairs(real: dict) -> None:
             for r in m["per_image"]:
                 if env == "all" or r["category"] == env:
                     err[(m["cue"], m["split_seed"], r["stem"])] = r["rms_ln"]
-        per_stem: dict[str, list[float]] = {}
-        for (cue, seed, stem), v in err.items():
+                    err[(m["cue"], m["split_seed"], r["stem"])] = (r["rms_ln"], r["n_patches"])
+        # per image, over its seeds: mean squared-error sums of a and b, and mean patches
+        per_stem: dict[str, list[tuple[float, float, float]]] = {}
+        for (cue, seed, stem), (v, n) in err.items():
             if cue == "haze" and ("texture_energy", seed, stem) in err:
-                per_stem.setdefault(stem, []).append(v - err[("texture_energy", seed, stem)])
-        means = [np.mean(d) for d in per_stem.values()]
+                w, nb = err[("texture_energy", seed, stem)]
+                assert nb == n
+                per_stem.setdefault(stem, []).append((n * v * v, n * w * w, n))
+        e = np.array([np.mean(d, axis=0) for d in per_stem.values()])  # (images, 3)
+        pooled_diff = np.sqrt(e[:, 0].sum() / e[:, 2].sum()) - np.sqrt(
+            e[:, 1].sum() / e[:, 2].sum()
+        )
         label = PUB.env_label(env) + (" (evidence only)" if env == "all" else "")
         (row,) = detail[(detail["Environment"] == label) & (detail["Features"] == "default")
                         & (detail["Comparison"] == "Haze − Texture energy")].to_dict("records")  # fmt: skip
         assert int(row["Images"]) == len(per_stem)
         assert int(row["(seed, image) pairs"]) == sum(len(d) for d in per_stem.values())
-        assert float(row["Mean diff"]) == pytest.approx(np.mean(means), abs=6e-5)
-        a_low = sum(x < 0 for x in means)
-        assert row["Lower: a / b (images)"] == f"{a_low} / {sum(x > 0 for x in means)}"
+        assert float(row["Pooled RMS diff"]) == pytest.approx(pooled_diff, abs=6e-5)
+        contrib = e[:, 0] - e[:, 1]  # the sign test's unit: an image's contribution
+        assert row["Lower: a / b (images)"] == f"{(contrib < 0).sum()} / {(contrib > 0).sum()}"
         lo, hi = (float(x) for x in row["95% CI"].strip("[]").split(","))
-        assert min(means) - 1e-4 <= lo <= hi <= max(means) + 1e-4
+        assert lo - 1e-4 <= pooled_diff <= hi + 1e-4 or len(per_stem) < MIN_IMAGES
     # two seeds of 8 from 30 Train400 images: some image is tested twice, so pairs > images
     pooled = detail[detail["Environment"] == "All test images (evidence only)"]
     assert (pooled["(seed, image) pairs"].astype(int) >= pooled["Images"].astype(int)).all()
@@ -721,12 +735,18 @@ def test_user_errors(real: dict, tmp_path: Path) -> None:
         load_benchmarks(tmp_path / "b.json")
 
 
-def test_cli_report(real: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_report(
+    real: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     assert main(["report", "--runs", str(tmp_path / "none"), "--out", str(tmp_path / "R.md")]) == 2
     assert "runs folder not found" in capsys.readouterr().err
     runs = copy_runs(real, tmp_path / "runs", cues=("haze",))
     out = tmp_path / "rep" / "REPORT.md"
     args = ["report", "--runs", str(runs), "--out", str(out), "--tolerance", "100"]
+    assert main(args) == 0
+    (row,) = _lines(out.read_text(), "Forest", "Haze", within="### Paper 001, Table 1")
+    assert f"too few images (n=2 < {MIN_IMAGES})" in row and "OUTSIDE" not in row
+    monkeypatch.setattr(tables, "MIN_IMAGES", 1)  # the tolerance passed on, on these runs
     assert main(args) == 0
     (row,) = _lines(out.read_text(), "Forest", "Haze", within="### Paper 001, Table 1")
     assert "| ok " in row and "OUTSIDE" not in row
@@ -742,15 +762,23 @@ def test_paired_env_pairs_seed_and_stem_then_averages_per_image() -> None:
                              (1, "A", 1.0, 1.4), (1, "C", 3.4, 3.0)]:  # fmt: skip
         for cue, v in (("haze", a), ("texture_energy", b)):
             rows.append({"cue": cue, "features": "default", "protocol": "random", "seed": seed,
-                         "stem": stem, "category": "forest", "rms_ln": v})  # fmt: skip
+                         "stem": stem, "category": "forest", "rms_ln": v,
+                         "n_patches": 1})  # fmt: skip
     rows.append({"cue": "haze", "features": "other", "protocol": "random", "seed": 0,
-                 "stem": "A", "category": "forest", "rms_ln": 99.0})  # fmt: skip
+                 "stem": "A", "category": "forest", "rms_ln": 99.0, "n_patches": 1})  # fmt: skip
     df = pd.DataFrame(rows)
     res, how = tables.paired_env(df, "haze", "texture_energy", "forest", features="default")
     assert how == "label" and (res.n, res.n_pairs) == (3, 5)
-    assert res.mean_diff == pytest.approx(-0.1 / 3)
+    # per image over its seeds, squared errors: A (1 + 1) / 2 = 1 against (1.44 + 1.96) / 2 =
+    # 1.7; B 4 against 4.41; C (10.24 + 11.56) / 2 = 10.9 against 9; one patch each
+    assert res.mean_diff == pytest.approx(np.sqrt(15.9 / 3) - np.sqrt(15.11 / 3))
     assert (res.n_a_lower, res.n_b_lower) == (2, 1)
     assert tables.paired_env(df, "haze", "texture_energy", "campus", features="default")[0] is None
+    no_counts = df.drop(columns="n_patches")
+    assert tables.paired_env(no_counts, "haze", "texture_energy", "forest", features="default") == (
+        None, "no per-image patch counts (`n_patches`)")  # fmt: skip
+    with pytest.raises(ValueError, match="not an RMS error"):
+        tables.paired_env(df, "haze", "texture_energy", "forest", metric="rel")
 
 
 def test_markdown_renders_github() -> None:

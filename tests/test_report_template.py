@@ -110,7 +110,9 @@ def test_commit_line_right_under_the_title(report: str) -> None:
     assert report.endswith(" s._\n") and "\n\n\n" not in report
 
 
-def test_summary_gives_data_verdicts_and_divergences(report: str, runs: Path) -> None:
+def test_summary_gives_data_verdicts_and_divergences(
+    report: str, runs: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     top = section(report, "Summary")
     assert top.index("Warning: these runs use the synthetic data set") < top.index("| Paper")
     assert "Under every variation" not in top
@@ -122,8 +124,12 @@ def test_summary_gives_data_verdicts_and_divergences(report: str, runs: Path) ->
         report, "Data and settings"
     )
     rs = load_runs(runs)
+    # the fixture's environments have a few test images each: no cell is ranked
+    assert tables.largest_divergences(PUB, rs, "default").empty
+    assert "has a replicated value resting on at least" in top
+    monkeypatch.setattr(tables, "MIN_IMAGES", 0)  # these fake runs record no image counts
     div = tables.largest_divergences(PUB, rs, "default")
-    assert len(div) == build.DIVERGENCES and tables.markdown(div) in top
+    assert len(div) == build.DIVERGENCES
     # the same cells and differences the paper tables show, the largest first
     shown = []
     for paper in PUB.papers:

@@ -130,7 +130,7 @@ def _write_run(folder: Path, cfg: dict, shift: float) -> None:
     for env in ENVS:
         for i in range(12):
             base = 0.5 + 0.01 * i
-            per_image.append({"stem": f"{env}{i}", "category": env,
+            per_image.append({"stem": f"{env}{i}", "category": env, "n_patches": 100,
                               "rms_ln": base + (shift + 0.001 * i if cue == "canny" else 0.0)})  # fmt: skip
     m = {"cue": cue, "features": cfg["features"]["name"], "protocol": "random",
          "split_seed": cfg["split"]["seed"], "n_features": {"canny": 456, "saxena_nb": 646}[cue],

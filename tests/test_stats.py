@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from replication.report.stats import (
+    ALPHA,
     INCONCLUSIVE,
     MIN_IMAGES,
     NOT_SUPPORTED,
@@ -23,6 +24,7 @@ from replication.report.stats import (
     outside_tolerance,
     paired_compare,
     paired_compare_images,
+    paired_compare_pooled_rms,
     relative_difference,
     sign_test,
 )
@@ -91,11 +93,22 @@ def test_paired_compare_and_verdicts() -> None:
     worse = paired_compare(a + 0.5, a)
     mixed = paired_compare(np.r_[np.ones(5), np.zeros(5)], np.r_[np.zeros(5), np.ones(5)])
     assert worse.direction == "a>b" and mixed.direction == "unclear"
-    assert combine_verdicts([better, better]) == SUPPORTED
-    assert combine_verdicts([better, worse]) == NOT_SUPPORTED
-    assert combine_verdicts([better, mixed]) == INCONCLUSIVE
-    assert combine_verdicts([better, None]) == INCONCLUSIVE
-    assert combine_verdicts([]) == INCONCLUSIVE
+
+    def at_half(r):  # the same comparison at the Bonferroni level of two: ALPHA / 2
+        return paired_compare(r.mean_diff + a, a, confidence=1 - ALPHA / 2)
+
+    strict = [at_half(better), at_half(worse)]
+    assert combine_verdicts([better, better], [strict[0]] * 2) == SUPPORTED
+    assert combine_verdicts([better, worse], strict) == NOT_SUPPORTED
+    mixed2 = paired_compare(np.r_[np.ones(5), np.zeros(5)], np.r_[np.zeros(5), np.ones(5)],
+                            confidence=1 - ALPHA / 2)  # fmt: skip
+    assert combine_verdicts([better, mixed], [strict[0], mixed2]) == INCONCLUSIVE
+    assert combine_verdicts([better, None], [strict[0], None]) == INCONCLUSIVE
+    assert combine_verdicts([]) == INCONCLUSIVE and combine_verdicts([worse]) == NOT_SUPPORTED
+    with pytest.raises(ValueError, match=r"0\.05/2"):  # two comparisons, each at 0.05 only
+        combine_verdicts([better, worse])
+    with pytest.raises(ValueError, match=r"0\.05/2"):
+        combine_verdicts([better, worse], [better, worse])
     with pytest.raises(ValueError):
         paired_compare(np.zeros(2), np.zeros(3))
 
@@ -262,3 +275,49 @@ def test_swapping_the_variants_swaps_the_decision(rounds) -> None:
     ab, ba = compare_timing_rounds(a, b), compare_timing_rounds(b, a)
     assert ba.direction == flip[ab.direction]
     assert ab.ratio * ba.ratio == pytest.approx(1.0, rel=1e-9)
+
+
+def test_one_contradiction_of_several_counts_only_at_the_bonferroni_level() -> None:
+    """Twelve images, a higher on ten of them: the sign test gives p = 0.039 (< 0.05, not
+    < 0.025), so it contradicts a one-comparison claim but not one of two comparisons."""
+    b = np.arange(1.0, 13.0)
+    a = b + np.r_[np.full(10, 0.5), -0.1, -0.1]
+    one = paired_compare(a, b)
+    assert one.p_sign == pytest.approx(2 * sum(math.comb(12, k) for k in range(11, 13)) / 2**12
+                                       + 2 * math.comb(12, 10) / 2**12)  # fmt: skip
+    assert one.direction == "a>b" and combine_verdicts([one]) == NOT_SUPPORTED
+    strict = paired_compare(a, b, confidence=1 - ALPHA / 2)
+    assert strict.alpha == pytest.approx(ALPHA / 2) and strict.direction == "unclear"
+    fine = paired_compare(b - 0.5, b)
+    fine_strict = paired_compare(b - 0.5, b, confidence=1 - ALPHA / 2)
+    assert combine_verdicts([fine, one], [fine_strict, strict]) == INCONCLUSIVE
+
+
+def test_pooled_rms_weighs_images_by_their_patches() -> None:
+    """Image 1: one patch, a's error 1, b's 0; image 2: three patches, a's 0, b's 1. Pooled:
+    a = sqrt(1 / 4) = 0.5, b = sqrt(3 / 4); the per-image means would tie."""
+    res = paired_compare_pooled_rms(["p", "q"], np.array([1.0, 0.0]), np.array([0.0, 1.0]),
+                                    np.array([1, 3]))  # fmt: skip
+    assert res.mean_diff == pytest.approx(0.5 - math.sqrt(0.75))
+    assert (res.n, res.n_pairs, res.n_a_lower, res.n_b_lower) == (2, 2, 1, 1)
+    # seeds average an image's squared errors and patches before pooling: image p under two
+    # seeds (errors 1 and 0 for a) counts once, with the mean of its squared-error sums
+    twice = paired_compare_pooled_rms(["p", "p", "q"], np.array([1.0, 0.0, 0.0]),
+                                      np.zeros(3), np.array([1, 1, 3]))  # fmt: skip
+    assert (twice.n, twice.n_pairs) == (2, 3)
+    assert twice.mean_diff == pytest.approx(math.sqrt(0.5 / 4))
+    with pytest.raises(ValueError, match="one 1-D shape"):
+        paired_compare_pooled_rms(["p"], np.zeros(1), np.zeros(1), np.ones(2))
+
+
+def test_pooled_rms_can_reverse_the_mean_of_per_image_errors() -> None:
+    """Sixty images: a's error 0.1 on 54 and 0.6 on 6, b's 0.2 on all. Per image a is lower
+    on 54 (mean difference -0.05), but pooled a is sqrt((54 * 0.01 + 6 * 0.36) / 60) =
+    sqrt(0.045) > 0.2: the comparison must not say a < b."""
+    stems = [f"i{k}" for k in range(60)]
+    a = np.r_[np.full(54, 0.1), np.full(6, 0.6)]
+    b = np.full(60, 0.2)
+    assert paired_compare_images(stems, a, b).direction == "a<b"  # the mean of per-image RMS
+    res = paired_compare_pooled_rms(stems, a, b, np.full(60, 300))
+    assert res.mean_diff == pytest.approx(math.sqrt(0.045) - 0.2)
+    assert (res.n_a_lower, res.n_b_lower) == (54, 6) and res.direction != "a<b"

@@ -613,6 +613,9 @@ def _claims_context(
         "resamples": tables.BOOTSTRAP_RESAMPLES,
         "seed": tables.BOOTSTRAP_SEED,
         "decision_rule": stats.DECISION_RULE,
+        "claim_rule": stats.CLAIM_RULE,
+        "alpha": f"{stats.ALPHA:g}",
+        "corrected_column": tables.CORRECTED_COLUMN,
         "timing_rule": stats.TIMING_RULE,
         "summary": tables.markdown(summary),
         "evidence": tables.markdown(evidence),
@@ -641,6 +644,7 @@ def _summary_context(pub: Published, runs: RunSet, primary: str) -> dict[str, An
     return {
         "divergences": None if div.empty else tables.markdown(div),
         "n_divergences": len(div),
+        "min_images": stats.MIN_IMAGES,
     }
 
 

@@ -277,7 +277,7 @@ def sensitivity_figure(effects: pd.DataFrame, out: Path, rows: Sequence[str] | N
     effects : pandas.DataFrame
         Columns ``claim``, ``variation`` (rows of each panel, in order of appearance),
         ``series`` (an environment and comparison: one marker per row), ``mean``, ``lo``,
-        ``hi`` (mean paired difference of ``rms_ln`` and its CI; NaN when missing).
+        ``hi`` (difference of ``rms_ln`` pooled over patches, and its CI; NaN when missing).
     out : Path
         PNG to write.
     rows : sequence of str, optional
@@ -307,7 +307,7 @@ def sensitivity_figure(effects: pd.DataFrame, out: Path, rows: Sequence[str] | N
         ax.set_yticks(np.arange(len(variations)), labels, fontsize=7)
         ax.invert_yaxis()
         ax.set_title(claim, fontsize=8)
-        ax.set_xlabel("mean paired difference of rms_ln (a − b), 95% CI", fontsize=7)
+        ax.set_xlabel("difference of pooled rms_ln (a − b), 95% CI", fontsize=7)
         ax.tick_params(axis="x", labelsize=7)
         ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, frameon=False)
     fig.tight_layout()

@@ -2,10 +2,10 @@
 
 A variation (:mod:`replication.sensitivity`) is one open setting changed alone from the default;
 its runs (the papers' protocol, every cue variant and split seed) are in ``<root>/<name>/``. Each
-claim is decided on them by the same rule as on the main runs (``tables.paired_env``,
-``stats.combine_verdicts``), and its *effect* is shown per environment and comparison: the mean
-paired per-image difference (claimed-better minus other, ``rms_ln``) with its bootstrap CI over
-distinct images. The reference is the main runs of the same feature set (the default).
+claim is decided on them by the same rule as on the main runs
+(``tables.rms_claim_comparisons``), and its *effect* is shown per environment and comparison: the
+difference of ``rms_ln`` pooled over the test patches (claimed-better minus other) with its
+bootstrap CI over distinct images. The reference is the main runs of the same feature set (the default).
 
 Nothing is dropped: a variation without runs is *missing*; one with a ``<name>.part`` folder is
 *incomplete*; runs that cannot be compared with the default's are *not used*, each with the
@@ -31,7 +31,7 @@ from replication.identity_of_run import settings as run_settings
 from replication.report import tables
 from replication.report.published import Claim, Published
 from replication.report.runs import Run, RunSet, load_runs, per_image_frame
-from replication.report.stats import MIN_IMAGES, PairedResult, combine_verdicts
+from replication.report.stats import MIN_IMAGES, PairedResult
 from replication.sensitivity import Variation, load_variations, override_keys
 
 __all__ = ["SensitivityResult", "VariationRuns", "load_sensitivity", "summary_line"]
@@ -326,15 +326,9 @@ def _read_variation(folder: Path, v: Variation, main: RunSet, features: str) -> 
 def _rms_effects(
     pub: Published, claim: Claim, per_image: pd.DataFrame, features: str
 ) -> tuple[str, list[dict]]:
-    envs = pub.papers[claim.paper]["environments"]
-    results: list[PairedResult | None] = []
-    rows = []
-    for env in envs:
-        for other in claim.others:
-            res, _ = tables.paired_env(per_image, claim.a, other, env, features=features)
-            results.append(res)
-            rows.append({"env": env, "other": other, **_effect(res)})
-    return combine_verdicts(results), rows
+    verdict, comps = tables.rms_claim_comparisons(pub, claim, per_image, features)
+    rows = [{"env": c.env, "other": c.other, **_effect(c.result)} for c in comps if c.env != "all"]
+    return verdict, rows
 
 
 def _decide(
@@ -477,7 +471,9 @@ def _section(
         f"Each variation changes one setting the papers leave open and reruns the papers' "
         f"protocol (every variant, every split seed) from the `{features}` configuration; each "
         "claim is then decided on those runs by the rule of the claims section (at least "
-        f"{MIN_IMAGES} distinct images, CI and sign test agreeing). *default* is the main "
+        f"{MIN_IMAGES} distinct images, CI and sign test agreeing; a contradiction at the "
+        "claim's Bonferroni level). Each cell is the difference of `rms_ln` pooled over the "
+        "test patches (claimed-better minus other) with its CI. *default* is the main "
         "runs. The variations, their overrides and why each is open are in "
         "`replication/conf/sensitivity.yaml`.",
         "",

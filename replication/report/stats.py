@@ -154,6 +154,10 @@ class PairedResult:
         Two-sided sign-test p-value over the units.
     n_pairs : int
         The (seed, image) pairs the units were made from (equal to ``n`` for plain pairs).
+    alpha : float
+        The level both tests were taken at: the CI has coverage ``1 - alpha``, the sign test
+        must give ``p < alpha`` (:data:`ALPHA`, or ``ALPHA / k`` for one of k comparisons of
+        a claim checked against it: :func:`combine_verdicts`).
     """
 
     n: int
@@ -164,6 +168,7 @@ class PairedResult:
     n_b_lower: int
     p_sign: float
     n_pairs: int = -1
+    alpha: float = ALPHA
 
     def __post_init__(self) -> None:
         if self.n_pairs < 0:
@@ -177,7 +182,7 @@ class PairedResult:
         return "unclear"
 
     def _sign_says(self) -> str:
-        if not (math.isfinite(self.p_sign) and self.p_sign < ALPHA):
+        if not (math.isfinite(self.p_sign) and self.p_sign < self.alpha):
             return "unclear"
         if self.n_a_lower > self.n_b_lower:
             return "a<b"
@@ -188,7 +193,7 @@ class PairedResult:
         """``"a<b"``, ``"a>b"`` or ``"unclear"``, by :data:`DECISION_RULE`.
 
         A direction needs ``n >= MIN_IMAGES`` and the CI (below or above 0) and the sign test
-        (p < ALPHA, the majority on that side) saying the same.
+        (p < :attr:`alpha`, the majority on that side) saying the same.
         """
         if self.n < MIN_IMAGES:
             return "unclear"
@@ -242,7 +247,7 @@ def paired_compare(
     lo, hi = bootstrap_mean_ci(d, n_resamples, confidence, seed)
     neg, pos, p = sign_test(d)
     mean = float(d.mean()) if d.size else float("nan")
-    return PairedResult(int(d.size), mean, lo, hi, neg, pos, p)
+    return PairedResult(int(d.size), mean, lo, hi, neg, pos, p, alpha=1.0 - confidence)
 
 
 @dataclass(frozen=True)
@@ -336,22 +341,131 @@ def paired_compare_images(
     lo, hi = bootstrap_mean_ci(img.diff, n_resamples, confidence, seed)
     neg, pos, p = sign_test(img.diff)
     mean = float(img.diff.mean()) if img.n_images else float("nan")
-    return PairedResult(img.n_images, mean, lo, hi, neg, pos, p, img.n_pairs)
+    return PairedResult(img.n_images, mean, lo, hi, neg, pos, p, img.n_pairs, 1.0 - confidence)
 
 
-def combine_verdicts(results: Sequence[PairedResult | None]) -> str:
-    """Verdict of a claim "a is lower than b" over several comparisons (e.g. environments).
+def paired_compare_pooled_rms(
+    stems: Sequence[str],
+    a: np.ndarray,
+    b: np.ndarray,
+    n_patches: np.ndarray,
+    n_resamples: int = 2000,
+    confidence: float = 1.0 - ALPHA,
+    seed: int = 0,
+) -> PairedResult:
+    """Paired comparison of two RMS errors pooled over patches, the image as the unit.
+
+    The compared quantity is the one a table of RMS errors pooled over the test patches shows:
+    ``sqrt(sum_i e_i / sum_i n_i)`` over the images i, with ``e_i = n_i rms_i^2`` the image's
+    sum of squared errors and ``n_i`` its patches (each averaged over the seeds, pairs, that
+    tested the image, so an image tested under five seeds counts once). The difference is a's
+    pooled RMS minus b's over the same images; the percentile bootstrap CI resamples the
+    distinct images (``n_resamples`` resamples, ``numpy.random.default_rng(seed)``) and pools
+    each resample afresh. The sign test is over the images' ``e_a - e_b``: the sign of an
+    image's contribution to the pooled difference. An image with more patches weighs more, as
+    it does in the pooled RMS; the mean of per-image RMS values can differ from it in sign.
+
+    Parameters
+    ----------
+    stems : sequence of str
+        Shape (n_pairs,): the image of each (seed, image) pair.
+    a, b : np.ndarray
+        Shape (n_pairs,): the two variants' RMS errors of that image under that seed.
+    n_patches : np.ndarray
+        Shape (n_pairs,): the patches the image's RMS is over (> 0).
+    n_resamples, confidence, seed
+        As in :func:`paired_compare_images`.
+
+    Returns
+    -------
+    PairedResult
+        ``n`` = distinct images, ``n_pairs`` = (seed, image) pairs used, ``mean_diff`` = the
+        pooled RMS difference over all of them. Pairs with a non-finite value or no patches are
+        dropped first.
+
+    Raises
+    ------
+    ValueError
+        If the four inputs do not share one 1-D shape.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    w = np.asarray(n_patches, dtype=float)
+    keys = np.asarray([str(s) for s in stems], dtype=object)
+    if not (a.shape == b.shape == w.shape == keys.shape) or a.ndim != 1:
+        raise ValueError(
+            f"stems, a, b and n_patches must share one 1-D shape: {keys.shape}, {a.shape}, "
+            f"{b.shape}, {w.shape}"
+        )
+    ok = np.isfinite(a) & np.isfinite(b) & np.isfinite(w) & (w > 0)
+    a, b, w, keys = a[ok], b[ok], w[ok], keys[ok]
+    alpha = 1.0 - confidence
+    if a.size == 0:
+        nan = float("nan")
+        return PairedResult(0, nan, nan, nan, 0, 0, nan, 0, alpha)
+    uniq, inverse = np.unique(keys.astype(str), return_inverse=True)
+    counts = np.bincount(inverse, minlength=uniq.size)
+
+    def per_image(v: np.ndarray) -> np.ndarray:
+        return np.bincount(inverse, weights=v, minlength=uniq.size) / counts
+
+    ea, eb, n = per_image(w * a * a), per_image(w * b * b), per_image(w)
+
+    def pooled_diff(idx: np.ndarray) -> np.ndarray:
+        tot = n[idx].sum(axis=-1)
+        return np.sqrt(ea[idx].sum(axis=-1) / tot) - np.sqrt(eb[idx].sum(axis=-1) / tot)
+
+    rng = np.random.default_rng(seed)
+    diffs = pooled_diff(rng.integers(0, uniq.size, size=(n_resamples, uniq.size)))
+    lo, hi = np.quantile(diffs, [alpha / 2.0, 1.0 - alpha / 2.0])
+    neg, pos, p = sign_test(ea - eb)
+    mean = float(pooled_diff(np.arange(uniq.size)))
+    return PairedResult(uniq.size, mean, float(lo), float(hi), neg, pos, p, int(a.size), alpha)
+
+
+def combine_verdicts(
+    results: Sequence[PairedResult | None],
+    corrected: Sequence[PairedResult | None] | None = None,
+) -> str:
+    """Verdict of a claim "a is lower than b" over its k comparisons (e.g. environments).
 
     Supported if every comparison exists and says ``a<b`` (:attr:`PairedResult.direction`, by
-    :data:`DECISION_RULE`); not supported if any says ``a>b`` (the data contradict the claim
-    somewhere); inconclusive otherwise (a comparison is undecided: too few images, or CI and
-    sign test disagree or both see no difference; or a comparison is missing).
+    :data:`DECISION_RULE`): all k must hold, so each is taken at :data:`ALPHA` (an
+    intersection-union test needs no correction). Not supported if some comparison says
+    ``a>b`` at ``ALPHA / k`` (Bonferroni: any one of k tests at ALPHA would contradict a true
+    claim more often than ALPHA); ``corrected`` holds the same comparisons taken at that
+    level. Inconclusive otherwise: a comparison undecided (too few images, CI and sign test
+    disagree or both see no difference, or ``a>b`` only at ALPHA) or missing.
+
+    Raises
+    ------
+    ValueError
+        If k > 1 and ``corrected`` is not the k comparisons at ``ALPHA / k`` or below.
     """
-    if any(r is not None and r.direction == "a>b" for r in results):
+    k = len(results)
+    if corrected is None and k <= 1:
+        corrected = results
+    if (
+        corrected is None
+        or len(corrected) != k
+        or any(r is not None and r.alpha > ALPHA / k * (1 + 1e-9) for r in corrected)
+    ):
+        raise ValueError(f"a claim of {k} comparisons needs them at the level {ALPHA:g}/{k} too")
+    if any(r is not None and r.direction == "a>b" for r in corrected):
         return NOT_SUPPORTED
     if results and all(r is not None and r.direction == "a<b" for r in results):
         return SUPPORTED
     return INCONCLUSIVE
+
+
+#: How a claim of several comparisons is decided, in words, for the report.
+CLAIM_RULE = (
+    "a claim of k comparisons is *supported* only if every one says a < b at the "
+    f"{ALPHA:g} level (all must hold, so no correction is needed); *not supported* if some "
+    f"comparison says a > b at the Bonferroni level {ALPHA:g}/k (its CI at 1 - {ALPHA:g}/k "
+    f"above 0 and its sign test p < {ALPHA:g}/k): any one of k comparisons at {ALPHA:g} "
+    f"would contradict a true claim more often than {ALPHA:g}; *inconclusive* otherwise"
+)
 
 
 #: Rounds of an interleaved timing (:func:`compare_timing_rounds`): each half of them must be
@@ -410,7 +524,11 @@ class TimingComparison:
 
 
 def compare_timing_rounds(
-    a: Sequence[float], b: Sequence[float], n_resamples: int = 2000, seed: int = 0
+    a: Sequence[float],
+    b: Sequence[float],
+    n_resamples: int = 2000,
+    seed: int = 0,
+    alpha: float = ALPHA,
 ) -> TimingComparison:
     """Compare two variants timed in the same interleaved rounds (seconds, round order).
 
@@ -420,6 +538,8 @@ def compare_timing_rounds(
         Shape (n_rounds,): the seconds of a and of b in each round, in the order the rounds ran.
     n_resamples, seed : int
         Of the bootstrap (:func:`bootstrap_mean_ci`).
+    alpha : float
+        The level of each part's tests (:attr:`PairedResult.alpha`).
 
     Returns
     -------
@@ -441,7 +561,7 @@ def compare_timing_rounds(
     h = ta.size // 2
 
     def part(sl: slice) -> PairedResult:
-        return paired_compare(la[sl], lb[sl], n_resamples=n_resamples, seed=seed)
+        return paired_compare(la[sl], lb[sl], n_resamples, 1.0 - alpha, seed)
 
     whole = part(slice(None))
     ratio = float(np.exp(whole.mean_diff)) if ta.size else float("nan")

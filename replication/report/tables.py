@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,7 @@ from replication.report.stats import (
     DISAGREE,
     INCONCLUSIVE,
     MIN_IMAGES,
+    NO_DIFFERENCE,
     NOT_SUPPORTED,
     SUPPORTED,
     TIMING_CLOCK,
@@ -49,7 +51,7 @@ from replication.report.stats import (
     compare_timing_rounds,
     mean_sd,
     outside_tolerance,
-    paired_compare_images,
+    paired_compare_pooled_rms,
     relative_difference,
 )
 
@@ -57,6 +59,8 @@ MISSING = "missing"
 #: Bootstrap resamples and seed of the paired comparisons.
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
+#: The claims' detail column with each comparison's direction at the claim's Bonferroni level.
+CORRECTED_COLUMN = f"At {ALPHA:g}/k"
 #: Error readings (lower is better) and threshold accuracies (higher is better).
 ERROR_METRICS = ("rms_ln", "rms_log10", "log10", "rel", "rms_m")
 ACCURACY_METRICS = ("delta1", "delta2", "delta3")
@@ -97,11 +101,20 @@ def _diff_cell(rep: MeanSD, published: float, digits: int) -> str:
     return f"{rep.mean - published:+.{digits}f} ({100 * rel:+.1f}%)"
 
 
-def _flag(rep: MeanSD, published: float, tolerance: float) -> str:
+def _flag(rep: MeanSD, published: float, tolerance: float, images: int) -> str:
     out = outside_tolerance(rep.mean if rep.n else float("nan"), published, tolerance)
     if out is None:
         return MISSING
+    if images < MIN_IMAGES:  # a cell resting on a few images bears no verdict either way
+        return f"too few images (n={images} < {MIN_IMAGES})"
     return f"OUTSIDE ±{100 * tolerance:g}%" if out else "ok"
+
+
+def fewest_images(runs: RunSet, cue: str, envs: Sequence[str]) -> int:
+    """The fewest test images any seed's run of ``cue`` has in any of ``envs``
+    (``metrics[env]["n_images"]``; 0 when a run lacks one): what a cell's flag rests on."""
+    counts = [r.metric(env, "n_images") for r in runs.of(cue) for env in envs]
+    return int(min((c if np.isfinite(c) else 0 for c in counts), default=0))
 
 
 def _notes(pub: Published, entry_id: str) -> str:
@@ -193,13 +206,17 @@ def replicated_average(
 
 
 def _side_by_side(
-    rep: dict[str, MeanSD], published: float, digits: int, tolerance: float
+    rep: dict[str, MeanSD],
+    published: float,
+    digits: int,
+    tolerance: float,
+    images: dict[str, int],
 ) -> dict[str, str]:
     row = {}
     for fs, v in rep.items():
         row[f"Replicated ({fs})"] = v.format(digits)
         row[f"Difference ({fs})"] = _diff_cell(v, published, digits)
-        row[f"Flag ({fs})"] = _flag(v, published, tolerance)
+        row[f"Flag ({fs})"] = _flag(v, published, tolerance, images[fs])
     return row
 
 
@@ -226,12 +243,13 @@ def table1(
                 continue
             digits = max(3, int(e["decimals"]))
             rep = {fs: replicated_rms(sel[fs], cue, env) for fs in fsets}
+            images = {fs: fewest_images(sel[fs], cue, [env]) for fs in fsets}
             rows.append(
                 {
                     "Environment": pub.env_label(env),
                     "Variant": pub.label(cue),
                     "Published": e["printed"],
-                    **_side_by_side(rep, float(e["value"]), digits, tolerance),
+                    **_side_by_side(rep, float(e["value"]), digits, tolerance, images),
                     "Notes": _notes(pub, e["id"]),
                 }
             )
@@ -346,12 +364,13 @@ def table2(
         if e is not None:
             digits = max(3, int(e["decimals"]))
             rep = {fs: replicated_average(sel[fs], cue, envs) for fs in fsets}
+            images = {fs: fewest_images(sel[fs], cue, envs) for fs in fsets}
             rows.append(
                 {
                     "Parameter": "Average RMS error",
                     "Variant": label,
                     "Published": e["printed"],
-                    **_side_by_side(rep, float(e["value"]), digits, tolerance),
+                    **_side_by_side(rep, float(e["value"]), digits, tolerance, images),
                     "Notes": _notes(pub, e["id"]),
                 }
             )
@@ -378,10 +397,10 @@ def _cols(fs: str) -> tuple[str, str, str]:
     return f"Replicated ({fs})", f"Difference ({fs})", f"Flag ({fs})"
 
 
-def _rms_cells(pub: Published, runs: RunSet) -> list[tuple[str, str, str, pd.Series, MeanSD]]:
-    """(paper, table, cell, published entry, replicated) of every RMS cell of Tables 1 and 2,
-    in the order :func:`table1` and :func:`table2` show them; ``runs`` is one feature set's
-    ``random`` runs."""
+def _rms_cells(pub: Published, runs: RunSet) -> list[tuple[str, str, str, pd.Series, MeanSD, int]]:
+    """(paper, table, cell, published entry, replicated, fewest images) of every RMS cell of
+    Tables 1 and 2, in the order :func:`table1` and :func:`table2` show them; ``runs`` is one
+    feature set's ``random`` runs."""
     cells = []
     for paper, info in pub.papers.items():
         for env in info["environments"]:
@@ -389,12 +408,15 @@ def _rms_cells(pub: Published, runs: RunSet) -> list[tuple[str, str, str, pd.Ser
                 e = _entry(pub, paper, 1, "rms", cue, env)
                 if e is not None:
                     cell = f"{pub.env_label(env)}, {pub.label(cue)}"
-                    cells.append((paper, "Table 1", cell, e, replicated_rms(runs, cue, env)))
+                    cells.append((paper, "Table 1", cell, e, replicated_rms(runs, cue, env),
+                                  fewest_images(runs, cue, [env])))  # fmt: skip
         for cue in info["cues"]:
             e = _entry(pub, paper, 2, "average_rms", cue)
             if e is not None:
-                rep = replicated_average(runs, cue, info["environments"])
-                cells.append((paper, "Table 2", f"Average RMS error, {pub.label(cue)}", e, rep))
+                envs = info["environments"]
+                rep = replicated_average(runs, cue, envs)
+                cells.append((paper, "Table 2", f"Average RMS error, {pub.label(cue)}", e, rep,
+                              fewest_images(runs, cue, envs)))  # fmt: skip
     return cells
 
 
@@ -417,13 +439,14 @@ def largest_divergences(pub: Published, runs: RunSet, features: str, n: int = 5)
         Paper, Table, Cell, Published (as printed), Replicated (mean ± sd over seeds, as the
         paper tables show it), Relative difference ((replicated mean − published) / published,
         signed); ranked by the size of the relative difference, the tables' order breaking
-        ties. Cells without a replicated value are left out; feature counts (checked exactly)
+        ties. Cells without a replicated value, or resting on fewer than
+        :data:`~replication.report.stats.MIN_IMAGES` test images in some seed, are left out; feature counts (checked exactly)
         and computation times (another machine) are not ranked.
     """
     rows = []
-    for paper, table, cell, e, rep in _rms_cells(pub, paper_runs(runs, features)):
+    for paper, table, cell, e, rep, images in _rms_cells(pub, paper_runs(runs, features)):
         rel = relative_difference(rep.mean, float(e["value"])) if rep.n else float("nan")
-        if not np.isfinite(rel):
+        if not np.isfinite(rel) or images < MIN_IMAGES:  # too few images: no divergence shown
             continue
         rows.append(
             {
@@ -600,6 +623,19 @@ def paper_claims(pub: Published) -> list[Claim]:
     return list(pub.claims)
 
 
+def patch_count_column(metric: str) -> str:
+    """The per-image patch count an RMS metric is pooled with (``c1_*``: the C1 patches).
+
+    Raises
+    ------
+    ValueError
+        If ``metric`` is not an RMS error (only those pool as a root of summed squares).
+    """
+    if not metric.removeprefix("c1_").startswith("rms_"):
+        raise ValueError(f"{metric!r} is not an RMS error: claims compare pooled RMS errors")
+    return "c1_n_patches" if metric.startswith("c1_") else "n_patches"
+
+
 def paired_env(
     per_image: pd.DataFrame,
     a: str,
@@ -609,42 +645,91 @@ def paired_env(
     seed: int = BOOTSTRAP_SEED,
     features: str | None = None,
     protocol: str = RANDOM,
+    alpha: float = ALPHA,
 ) -> tuple[PairedResult | None, str]:
-    """Paired comparison of ``a`` vs ``b`` on the images of ``env``, the image as the unit.
+    """Paired comparison of ``a``'s and ``b``'s pooled RMS error on the images of ``env``, the
+    image as the unit.
 
     Rows of ``per_image`` are first restricted to one feature set (None: the frame must hold
-    one) and ``protocol``; a's and b's errors are paired on (split seed, stem); each image's
-    differences are averaged over the seeds that tested it, and the bootstrap CI and sign test
-    run over the distinct images (:func:`replication.report.stats.paired_compare_images`).
+    one) and ``protocol``; a's and b's errors are paired on (split seed, stem); the difference
+    is that of the RMS pooled over the test patches, as Table 1 pools, with each image's
+    squared errors and patches averaged over the seeds that tested it; the bootstrap CI and
+    the sign test run over the distinct images at level ``alpha``
+    (:func:`replication.report.stats.paired_compare_pooled_rms`).
 
     Returns
     -------
     (result, how) : (PairedResult or None, str)
-        None when no pair exists; ``how`` is the environment selection rule used.
+        None when no pair exists, or the runs have no per-image patch counts; ``how`` is the
+        environment selection rule used.
     """
+    weight = patch_count_column(metric)
     if per_image.empty or metric not in per_image:
         return None, "no per-image values"
+    if weight not in per_image:
+        return None, f"no per-image patch counts (`{weight}`)"
     df = per_image
     if "protocol" in df:
         df = df[df["protocol"] == protocol]
     if features is not None and "features" in df:
         df = df[df["features"] == features]
     mask, how = env_mask(df["category"], env)
-    sub = df.loc[mask, ["cue", "seed", "stem", metric]].copy()
+    sub = df.loc[mask, ["cue", "seed", "stem", metric, weight]].copy()
     sub["seed"] = sub["seed"].astype("Int64").fillna(-1).astype(int)
     left = sub[sub["cue"] == a].drop(columns="cue")
     right = sub[sub["cue"] == b].drop(columns="cue")
     pairs = left.merge(right, on=["seed", "stem"], suffixes=("_a", "_b"))
     if pairs.empty:
         return None, how
-    res = paired_compare_images(
+    if not np.array_equal(pairs[f"{weight}_a"].to_numpy(), pairs[f"{weight}_b"].to_numpy()):
+        raise ValueError(
+            f"{a} and {b} count different patches on the same (seed, image): their runs did "
+            "not score the same ground truth"
+        )
+    res = paired_compare_pooled_rms(
         pairs["stem"].astype(str).tolist(),
         pairs[f"{metric}_a"].to_numpy(dtype=float),
         pairs[f"{metric}_b"].to_numpy(dtype=float),
+        pairs[f"{weight}_a"].to_numpy(dtype=float),
         n_resamples=BOOTSTRAP_RESAMPLES,
+        confidence=1.0 - alpha,
         seed=seed,
     )
     return res, how
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One environment comparison of an RMS claim: at :data:`ALPHA` and at the claim's
+    Bonferroni level (``ALPHA / k``, k = the claim's comparisons; :func:`combine_verdicts`)."""
+
+    env: str
+    other: str
+    result: PairedResult | None
+    corrected: PairedResult | None
+    how: str
+
+
+def rms_claim_comparisons(
+    pub: Published, claim: Claim, per_image: pd.DataFrame, features: str
+) -> tuple[str, list[Comparison]]:
+    """Verdict of an RMS claim and its comparisons: every paper environment against every
+    other variant (the verdict's k), then the pooled set ``all`` (evidence only)."""
+    envs = pub.papers[claim.paper]["environments"]
+    k = len(envs) * len(claim.others)
+    out = []
+    for env in [*envs, "all"]:
+        for other in claim.others:
+            res, how = paired_env(per_image, claim.a, other, env, features=features)
+            strict = None
+            if res is not None and env != "all":
+                strict = res if k == 1 else paired_env(
+                    per_image, claim.a, other, env, features=features, alpha=ALPHA / k
+                )[0]  # fmt: skip
+            out.append(Comparison(env, other, res, strict, how))
+    decided = [c for c in out if c.env != "all"]
+    verdict = combine_verdicts([c.result for c in decided], [c.corrected for c in decided])
+    return verdict, out
 
 
 def _count_verdict(runs: RunSet, claim: Claim, pub: Published) -> tuple[str, str]:
@@ -690,8 +775,15 @@ def _time_verdict(
         o: compare_timing_rounds(a.rounds_s, found[o].rounds_s, seed=BOOTSTRAP_SEED)
         for o in claim.others
     }
+    k = len(comps)
     directions = [c.direction for c in comps.values()]
-    if "a>b" in directions:
+    # contradicted only at the Bonferroni level ALPHA / k (as the RMS claims: combine_verdicts)
+    strict = comps if k == 1 else {
+        o: compare_timing_rounds(a.rounds_s, found[o].rounds_s, seed=BOOTSTRAP_SEED,
+                                 alpha=ALPHA / k)
+        for o in claim.others
+    }  # fmt: skip
+    if any(c.direction == "a>b" for c in strict.values()):
         v = NOT_SUPPORTED
     elif all(d == "a<b" for d in directions):
         v = SUPPORTED
@@ -699,7 +791,9 @@ def _time_verdict(
         v = INCONCLUSIVE
     shown = ", ".join(f"{pub.label(c)} {found[c].stats['median']:#.3g} s" for c in cues)
     per = "; ".join(
-        f"against {pub.label(o)}: time ratio {c.ratio:.3f}, {c.reason}" for o, c in comps.items()
+        f"against {pub.label(o)}: time ratio {c.ratio:.3f}, {c.reason}"
+        + (f" ({strict[o].direction} at {ALPHA:g}/{k})" if k > 1 else "")
+        for o, c in comps.items()
     )
     return v, (
         f"median per image ({a.measure}, {len(a.rounds_s)} interleaved rounds): {shown}; {per}"
@@ -709,32 +803,27 @@ def _time_verdict(
 def _rms_verdict(
     pub: Published, claim: Claim, per_image: pd.DataFrame, features: str
 ) -> tuple[str, str, list[dict[str, str]]]:
-    envs = pub.papers[claim.paper]["environments"]
-    results: list[PairedResult | None] = []
-    detail = []
-    for env in [*envs, "all"]:
-        for other in claim.others:
-            res, how = paired_env(per_image, claim.a, other, env, features=features)
-            if env != "all":
-                results.append(res)
-            detail.append(_detail_row(pub, claim, other, env, res, how, features))
-    verdict = combine_verdicts(results)
-    have = [r for r in results if r is not None]
-    n_ok = sum(r.direction == "a<b" for r in have)
+    verdict, comps = rms_claim_comparisons(pub, claim, per_image, features)
+    detail = [_detail_row(pub, claim, c, features) for c in comps]
+    decided = [c for c in comps if c.env != "all"]
+    k = len(decided)
+    have = [c.result for c in decided if c.result is not None]
     n_bad = sum(r.direction == "a>b" for r in have)
+    n_bad_strict = sum(c.corrected is not None and c.corrected.direction == "a>b" for c in decided)
     few = sorted(r.n for r in have if r.n < MIN_IMAGES)
-    split = sum(r.outcome == DISAGREE for r in have)
-    images = sorted({r.n for r in have})
     parts = [
-        f"{n_ok} of {len(results)} environment comparisons show a<b (CI below 0 and sign "
-        f"p < {ALPHA:g}, n >= {MIN_IMAGES})",
-        f"{n_bad} show a>b",
+        f"{sum(r.direction == 'a<b' for r in have)} of {k} environment comparisons show a<b "
+        f"(CI below 0 and sign p < {ALPHA:g}, n >= {MIN_IMAGES})",
+        f"{n_bad} show a>b" + (f" ({n_bad_strict} of them at {ALPHA:g}/{k})" if k > 1 else ""),
     ]
     if few:
         parts.append(f"{len(few)} too few images: n={', '.join(map(str, few))} < {MIN_IMAGES}")
-    if split:
+    if split := sum(r.outcome == DISAGREE for r in have):
         parts.append(f"{split} CI and sign test disagree")
-    parts.append(f"{len(results) - len(have)} without data")
+    if none := sum(r.outcome == NO_DIFFERENCE for r in have):
+        parts.append(f"{none} show no difference")
+    parts.append(f"{k - len(have)} without data")
+    images = sorted({r.n for r in have})
     evidence = ", ".join(parts) + (
         f"; {', '.join(map(str, images))} distinct images per comparison" if images else ""
     )
@@ -807,36 +896,30 @@ def verdicts_table(
     return top
 
 
-def _detail_row(
-    pub: Published,
-    claim: Claim,
-    other: str,
-    env: str,
-    res: PairedResult | None,
-    how: str,
-    features: str,
-) -> dict[str, str]:
+def _detail_row(pub: Published, claim: Claim, c: Comparison, features: str) -> dict[str, str]:
+    res = c.result
     row = {
         "Paper": claim.paper,
         "Features": features,
-        "Environment": pub.env_label(env) + (" (evidence only)" if env == "all" else ""),
-        "Comparison": f"{pub.label(claim.a)} − {pub.label(other)}",
-        "Selection": how,
+        "Environment": pub.env_label(c.env) + (" (evidence only)" if c.env == "all" else ""),
+        "Comparison": f"{pub.label(claim.a)} − {pub.label(c.other)}",
+        "Selection": c.how,
     }
     if res is None:
-        row.update({"Images": "0", "(seed, image) pairs": "0", "Mean diff": MISSING,
+        row.update({"Images": "0", "(seed, image) pairs": "0", "Pooled RMS diff": MISSING,
                     "95% CI": MISSING, "Lower: a / b (images)": MISSING, "Sign p": MISSING,
-                    "Decision": "no data"})  # fmt: skip
+                    "Decision": "no data", CORRECTED_COLUMN: MISSING})  # fmt: skip
         return row
     row.update(
         {
             "Images": str(res.n),
             "(seed, image) pairs": str(res.n_pairs),
-            "Mean diff": f"{res.mean_diff:+.4f}",
+            "Pooled RMS diff": f"{res.mean_diff:+.4f}",
             "95% CI": f"[{res.ci_low:+.4f}, {res.ci_high:+.4f}]",
             "Lower: a / b (images)": f"{res.n_a_lower} / {res.n_b_lower}",
             "Sign p": f"{res.p_sign:.2g}" if np.isfinite(res.p_sign) else MISSING,
             "Decision": res.reason,
+            CORRECTED_COLUMN: "—" if c.corrected is None else c.corrected.direction,
         }
     )
     return row
