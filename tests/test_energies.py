@@ -287,3 +287,17 @@ def test_energies_do_not_carry_the_patch_area(opts):
         np.where(sd > 0, sd, np.inf) * area.std()
     )
     assert r.max() < 0.3, f"design column {np.argmax(r)}: r = {r.max()}"
+
+
+def test_energies_do_not_depend_on_the_callers_blas_threads() -> None:
+    """Cached energies are computed by worker processes on one BLAS thread or in the caller's
+    process on all of them: both must give the same bytes. An SGEMM's rounding depends on its
+    threads once the image is large enough to be split (here: Make3D's size)."""
+    from threadpoolctl import threadpool_limits
+
+    img = np.random.default_rng(0).integers(0, 256, (1704, 2272, 3), dtype=np.uint8)
+    with threadpool_limits(2):  # whatever this test process was started with
+        many = base_energies(img, (55, 305), UNION)
+    with threadpool_limits(1):
+        one = base_energies(img, (55, 305), UNION)
+    assert many.tobytes() == one.tobytes()

@@ -41,8 +41,9 @@ __all__ = [
 
 #: Bumped whenever the numbers the feature code produces change; part of the cache key.
 #: 2: energies are per-patch means (not sums); exact uint8 Y for Canny; round_ycbcr,
-#: mask_scaling and padding=valid_copy.
-FEATURE_VERSION = "2"
+#: mask_scaling and padding=valid_copy. 3: the column-band sums on one BLAS thread in every
+#: process (an entry computed in a process with more threads had other last bits).
+FEATURE_VERSION = "3"
 
 
 @dataclass(frozen=True)

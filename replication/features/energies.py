@@ -634,24 +634,39 @@ def _integral_rows(resp: np.ndarray, kind: int, powers, edges: np.ndarray, dst: 
         dst[pi] = rows[:, 1:] - rows[:, :-1]
 
 
+_BLAS: list = []  # the process's threadpoolctl controller, made on first use
+
+
+def _one_blas_thread():
+    """A context in which BLAS runs on one thread: an SGEMM's rounding depends on how many
+    threads share it, and cached energies must not depend on the process that computed them."""
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0].limit(limits=1, user_api="blas")
+
+
 def _column_sums(rows_sum: np.ndarray, col_edges: np.ndarray) -> np.ndarray:
     """Sum (B, R, W) over the column bands: (R, C, B) float32; empty bands sum to 0.
 
-    0/1 matrix products over tiles of _COLUMN_TILE consecutive column bands.
+    0/1 matrix products over tiles of _COLUMN_TILE consecutive column bands, on one BLAS
+    thread whatever the caller's (:func:`_one_blas_thread`).
     """
     n_b, n_r, w = rows_sum.shape
     n_c = len(col_edges) - 1
     flat = rows_sum.reshape(n_b * n_r, w)
     out = np.zeros((n_b * n_r, n_c), np.float32)
-    for c0 in range(0, n_c, _COLUMN_TILE):
-        c1 = min(n_c, c0 + _COLUMN_TILE)
-        x0, x1 = int(col_edges[c0]), int(col_edges[c1])
-        if x1 == x0:
-            continue
-        label = np.searchsorted(col_edges[c0 : c1 + 1], np.arange(x0, x1), side="right")
-        ind = np.zeros((x1 - x0, c1 - c0), np.float32)
-        ind[np.arange(x1 - x0), label - 1] = 1.0
-        np.matmul(flat[:, x0:x1], ind, out=out[:, c0:c1])
+    with _one_blas_thread():
+        for c0 in range(0, n_c, _COLUMN_TILE):
+            c1 = min(n_c, c0 + _COLUMN_TILE)
+            x0, x1 = int(col_edges[c0]), int(col_edges[c1])
+            if x1 == x0:
+                continue
+            label = np.searchsorted(col_edges[c0 : c1 + 1], np.arange(x0, x1), side="right")
+            ind = np.zeros((x1 - x0, c1 - c0), np.float32)
+            ind[np.arange(x1 - x0), label - 1] = 1.0
+            np.matmul(flat[:, x0:x1], ind, out=out[:, c0:c1])
     return np.ascontiguousarray(out.reshape(n_b, n_r, n_c).transpose(1, 2, 0))
 
 
