@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import time
 
 import pytest
 
@@ -78,6 +79,33 @@ def test_a_replaced_file_with_the_same_size_and_mtime_is_seen_by_its_inode(tmp_p
     os.replace(other, path)  # same size, same mtime, another inode
     assert path.stat().st_mtime_ns == st.st_mtime_ns and path.stat().st_size == st.st_size
     assert identity.file_sha256(path) == hashlib.sha256(b"b" * 1000).hexdigest() != first
+
+
+def test_a_file_rewritten_in_place_with_its_old_mtime_is_read_again(tmp_path):
+    """Same inode, same size, the modification time put back (``cp -p`` onto the file, ``tar``
+    extracting over it): only the change time tells; the memo and the store must see it."""
+    path = tmp_path / "f.bin"
+    path.write_bytes(b"a" * 1000)
+    backdate(tmp_path)
+    store_file = tmp_path / "cache" / "store.json"
+    store = identity.StampedStore(store_file, "7")
+
+    def compute():
+        return {"sha256": identity.sha256_bytes(path.read_bytes())}
+
+    first = store.get(path, compute)["sha256"]
+    store.save()
+    assert identity.file_sha256(path) == first
+    st = path.stat()
+    time.sleep(0.01)  # past the kernel clock's tick, so the change time moves
+    with open(path, "r+b") as f:  # in place: the inode stays
+        f.write(b"b" * 1000)
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    now = path.stat()
+    assert (now.st_ino, now.st_size, now.st_mtime_ns) == (st.st_ino, st.st_size, st.st_mtime_ns)
+    new = hashlib.sha256(b"b" * 1000).hexdigest()
+    assert identity.file_sha256(path) == new != first
+    assert identity.StampedStore(store_file, "7").get(path, compute)["sha256"] == new
 
 
 def test_stamped_store_persists_and_feeds_the_memo(tmp_path, monkeypatch):

@@ -38,6 +38,7 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "RACY_NS",
+    "STAMP_FORMAT",
     "Stamp",
     "StampedStore",
     "file_sha256",
@@ -54,23 +55,42 @@ _CHUNK = 1 << 20
 
 
 class Stamp(NamedTuple):
-    """What identifies one version of a file without reading it."""
+    """What identifies one version of a file without reading it.
+
+    The change time is in it because the modification time is not enough: a file rewritten in
+    place (same inode, same size) can be given its old modification time back (``cp -p``,
+    ``tar`` extracting over it, ``touch -r``), but every write and every ``utime`` sets the
+    change time to now.
+    """
 
     path: str  # absolute (the entry's name; the numbers below are of the file it leads to)
     size: int  # bytes
     mtime_ns: int
     inode: int
+    device: int
+    ctime_ns: int
+
+
+#: The format of the stamps a :class:`StampedStore` keeps (part of its version): 2 added the
+#: device and the change time.
+STAMP_FORMAT = "2"
 
 
 def stamp(path: Path | str) -> Stamp:
     """The stamp of ``path`` (one ``stat``); OSError when it cannot be stat'ed."""
     absolute = os.path.abspath(path)
     st = os.stat(absolute)
-    return Stamp(absolute, st.st_size, st.st_mtime_ns, st.st_ino)
+    return Stamp(absolute, st.st_size, st.st_mtime_ns, st.st_ino, st.st_dev, st.st_ctime_ns)
 
 
 def _settled(s: Stamp, read_at_ns: int) -> bool:
-    """Whether ``s`` was last modified long enough before ``read_at_ns`` to be memoised."""
+    """Whether ``s`` was last modified long enough before ``read_at_ns`` to be memoised.
+
+    On the modification time only: a rewrite that puts the old modification time back changes
+    the stamp's change time (unless it falls in the same tick of the kernel's clock as the
+    read, a few milliseconds), and the change time of a file whose times were just set (a
+    test's, an archive's) is now whatever its age.
+    """
     return read_at_ns - s.mtime_ns >= RACY_NS
 
 
@@ -156,15 +176,16 @@ class StampedStore:
 
     Notes
     -----
-    Entries are keyed by the absolute path and hold ``{"stamp": [size, mtime_ns, inode],
-    "result": {...}}``. A result with a ``"sha256"`` item (the file's identity, computed with
+    Entries are keyed by the absolute path and hold ``{"stamp": [size, mtime_ns, inode,
+    device, ctime_ns], "result": {...}}`` (the :class:`Stamp` without its path; the store's
+    version on disk includes :data:`STAMP_FORMAT`). A result with a ``"sha256"`` item (the file's identity, computed with
     :func:`sha256_bytes` of the bytes the result was computed from) also feeds the in-process
     memo of :func:`file_sha256`. Thread-safe: ``compute`` runs outside the lock.
     """
 
     def __init__(self, path: Path | None, version: str) -> None:
         self.path = None if path is None else Path(path)
-        self.version = version
+        self.version = f"{version}+stamp{STAMP_FORMAT}"  # stores of older stamps are ignored
         self._entries: dict[str, dict] = {}
         self._dirty = False
         self._lock = threading.Lock()
@@ -172,7 +193,7 @@ class StampedStore:
             return
         try:
             doc = json.loads(self.path.read_text(encoding="utf-8"))
-            if isinstance(doc, dict) and doc.get("version") == version:
+            if isinstance(doc, dict) and doc.get("version") == self.version:
                 self._entries = dict(doc.get("files") or {})
         except (OSError, ValueError):
             pass  # no store yet, or a damaged one: everything is computed again
@@ -180,7 +201,7 @@ class StampedStore:
     def _hit(self, s: Stamp) -> dict[str, Any] | None:
         with self._lock:
             hit = self._entries.get(s.path)
-        if hit is None or hit.get("stamp") != [s.size, s.mtime_ns, s.inode]:
+        if hit is None or hit.get("stamp") != list(s[1:]):
             return None
         result = hit["result"]
         if "sha256" in result:
@@ -205,7 +226,7 @@ class StampedStore:
             before = stamp(path)
         except OSError:
             return compute()
-        key, st = before.path, [before.size, before.mtime_ns, before.inode]
+        key, st = before.path, list(before[1:])
         hit = self._hit(before)
         if hit is not None:
             return hit
