@@ -17,6 +17,7 @@ import os
 import stat
 import sys
 import time
+import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -85,7 +86,7 @@ def _read(path: Path) -> tuple[RowStatistics | None, bool]:
         _last_read[0] = None  # never two Grams held at once
         try:
             stats = RowStatistics.load(f)
-        except (OSError, ValueError, KeyError, EOFError):
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             log.warning("unreadable Gram cache %s: rebuilding it", path)
             return None, False
     stats.freeze()  # shared by the jobs that read it

@@ -167,6 +167,15 @@ def test_the_statistics_read_last_are_reused_while_their_file_is_the_one_read(
     assert value(b) == (2.0, False)
     os.mkfifo(tmp_path / "pipe.npz")  # no writer: a blocking open would never return
     assert value(tmp_path / "pipe.npz") == (None, False) and gram._last_read == [None]
+    # damaged: cut short (no zip directory), or one stored byte changed (its CRC-32 fails)
+    raw = b.read_bytes()
+    (tmp_path / "short.npz").write_bytes(raw[: len(raw) // 2])
+    flipped = bytearray(raw)
+    two = np.float64(2.0).tobytes()  # b's Gram values, stored after the member's name
+    flipped[raw.index(two, raw.index(b"gram.npy")) + 7] ^= 1
+    (tmp_path / "flipped.npz").write_bytes(bytes(flipped))
+    assert value(tmp_path / "short.npz") == (None, False)
+    assert value(tmp_path / "flipped.npz") == (None, False)
 
 
 def test_a_run_times_reused_statistics_apart_from_read_ones(tmp_path, monkeypatch):
