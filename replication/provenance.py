@@ -31,7 +31,8 @@ def git_commit(repo: Path | None = None) -> dict:
     """``{"commit": sha or None, "dirty": bool or None}`` of the checkout holding ``repo``.
 
     ``dirty`` is True when a tracked file that can change a number (anything but ``reports/``,
-    ``docs/`` and Markdown) differs from the commit; None outside a git checkout.
+    ``docs/`` and Markdown) differs from the commit, or a file under ``replication/`` is not
+    tracked (a new config or module the commit does not have); None outside a git checkout.
     """
     repo = Path(repo or Path(__file__).resolve().parent)
     try:
@@ -52,7 +53,15 @@ def git_commit(repo: Path | None = None) -> dict:
             text=True,
             check=True,
         ).stdout
-        return {"commit": sha, "dirty": bool(status.strip())}
+        # the package's own untracked files (git's ignore rules still apply: __pycache__)
+        new = subprocess.run(
+            ["git", "ls-files", "--others", "--exclude-standard", "--", "replication"],
+            cwd=top,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        return {"commit": sha, "dirty": bool(status.strip() or new.strip())}
     except (OSError, subprocess.CalledProcessError):
         return {"commit": None, "dirty": None}
 

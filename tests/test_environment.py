@@ -137,3 +137,28 @@ def test_uv_requirement_runs_on_the_standard_library_alone(tmp_path):
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert res.stdout == env.uv_requirement()
+
+
+def test_git_commit_counts_the_packages_untracked_files_as_dirty(tmp_path: Path) -> None:
+    """A new config under replication/ that the commit lacks makes a run's code unknown; an
+    untracked note beside the package, or an ignored cache, does not."""
+    import subprocess
+
+    from replication.provenance import git_commit
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    (tmp_path / "replication" / "conf").mkdir(parents=True)
+    (tmp_path / "replication" / "run.py").write_text("x = 1\n")
+    (tmp_path / ".gitignore").write_text("__pycache__/\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "one")
+    assert git_commit(tmp_path / "replication")["dirty"] is False
+    (tmp_path / "notes.txt").write_text("a note\n")
+    (tmp_path / "replication" / "__pycache__").mkdir()
+    (tmp_path / "replication" / "__pycache__" / "run.pyc").write_bytes(b"\0")
+    assert git_commit(tmp_path / "replication")["dirty"] is False
+    (tmp_path / "replication" / "conf" / "new_cue.yaml").write_text("name: new\n")
+    assert git_commit(tmp_path / "replication")["dirty"] is True
