@@ -40,11 +40,12 @@ from replication.features.filters import CANNY_THRESHOLD_RULES, CannySettings
 AUTO = {"canny_thresholds": "matlab_auto", "canny_low": None, "canny_high": None}
 LOW_HIGH = re.escape("features.canny_low/canny_high")  # what the refusals name
 RULE = re.escape("features.canny_thresholds")
-#: ``FeatureSettings().key()`` as computed before ``canny_thresholds`` existed: the feature cache
-#: written then must stay valid for the default (``fixed``) settings.
-DEFAULT_KEY = "1413b33500530eab0c2a"
-#: The same for ``features=make3d_code``.
-MAKE3D_CODE_KEY = "908465027eac3b3fb6ff"
+#: ``FeatureSettings().key()`` of FEATURE_VERSION 3, as the key was computed before
+#: ``canny_thresholds`` existed (the digest without that field; version 2's was
+#: 1413b33500530eab0c2a): a key changes only with the version or a setting.
+DEFAULT_KEY = "9515184ffe7fe19124d3"
+#: The same for ``features=make3d_code`` (version 2: 908465027eac3b3fb6ff).
+MAKE3D_CODE_KEY = "d0272c2f2889c552ba23"
 
 
 def auto(**kw) -> FeatureSettings:
@@ -334,7 +335,7 @@ def test_edges_pass_the_low_threshold_and_reach_a_high_one(y, l2):
 
 
 def test_the_fixed_key_is_the_key_of_before():
-    assert FEATURE_VERSION == "2"
+    assert FEATURE_VERSION == "3"
     assert FeatureSettings().key() == DEFAULT_KEY
     assert FeatureSettings(canny_thresholds="fixed").key() == DEFAULT_KEY
     default = compose_plain([])["features"]

@@ -96,7 +96,14 @@ def test_load_depth_takes_channel_four(tmp_path):
     [
         ({"Other": np.zeros((2, 2, 4))}, r"no Position3DGrid variable \(found: Other\)"),
         ({"Position3DGrid": np.zeros((2, 8))}, "expected 3-D"),
-        ({"Position3DGrid": np.zeros((2, 2, 3))}, "3 channels; expected at least 4"),
+        (
+            {"Position3DGrid": np.zeros((2, 2, 3))},
+            "3 channels in its last axis; expected exactly 4",
+        ),
+        (
+            {"Position3DGrid": np.zeros((2, 2, 5))},
+            "5 channels in its last axis; expected exactly 4",
+        ),
     ],
 )
 def test_load_depth_bad_contents(tmp_path, contents, message):
@@ -273,14 +280,115 @@ def test_bad_channel_count(tmp_path):
     scipy.io.savemat(
         str(tmp_path / f"depth_sph_corr-{STEMS[2]}.mat"), {"Position3DGrid": np.ones((5, 6, 2))}
     )
-    _only_bad(tmp_path, "2 channels; expected at least 4")
+    _only_bad(tmp_path, "2 channels in its last axis; expected exactly 4")
 
 
 def test_bad_grid_shape_minority(tmp_path):
     write_dataset(tmp_path)
-    write_depth(tmp_path / f"depth_sph_corr-{STEMS[2]}.mat", grid_shape=(7, 6))
-    ds = _only_bad(tmp_path, r"depth grid \(R, C\) \(7, 6\) differs from the data set's \(5, 6\)")
+    write_depth(tmp_path / f"depth_sph_corr-{STEMS[2]}.mat", grid_shape=(5, 7))
+    ds = _only_bad(tmp_path, r"depth grid \(R, C\) \(5, 7\) differs from the data set's \(5, 6\)")
     assert ds.grid_shape == (5, 6)
+
+
+def _position_grid(rows=5, cols=6):
+    """A (rows, cols, 4) Position3DGrid whose channel 4 is :func:`ramp_depth`."""
+    d = ramp_depth((rows, cols))
+    return np.stack([np.zeros_like(d), np.zeros_like(d), d, d], axis=2)
+
+
+@pytest.mark.parametrize(
+    ("layout", "shape"),
+    [
+        ("transposed", (6, 5, 4)),  # Make3D's 55 x 305 x 4 stored as 305 x 55 x 4
+        ("axis-reversed", (4, 6, 5)),  # the order h5py reads a MATLAB v7.3 file in
+    ],
+)
+def test_bad_grid_layout_is_refused_naming_file_and_shape(tmp_path, layout, shape):
+    """The defect: a transposed or axis-reversed Position3DGrid of every file was accepted (the
+    majority check saw one shape) and channel 3 then held the wrong values."""
+    write_dataset(tmp_path)
+    grid = _position_grid()
+    grid = grid.transpose(1, 0, 2) if layout == "transposed" else grid.transpose(2, 1, 0)
+    assert grid.shape == shape
+    path = tmp_path / f"depth_sph_corr-{STEMS[2]}.mat"
+    scipy.io.savemat(str(path), {"Position3DGrid": grid})
+    shown = rf"depth_sph_corr-{STEMS[2]}\.mat: Position3DGrid has shape \({shape[0]}, {shape[1]}, "
+    ds = _only_bad(tmp_path, shown)
+    (bad,) = ds.skipped
+    assert (bad.path, bad.stem, bad.level) == (path, STEMS[2], "error")
+    assert str(shape) in bad.reason
+    with pytest.raises(DataError, match=shown):
+        load_depth(path)
+
+
+def test_every_file_transposed_is_refused(tmp_path):
+    """All files alike: the majority check cannot catch it, the layout check does."""
+    for i, stem in enumerate(STEMS):
+        write_image(tmp_path / f"img-{stem}.jpg", seed=i)
+        scipy.io.savemat(
+            str(tmp_path / f"depth_sph_corr-{stem}.mat"),
+            {"Position3DGrid": _position_grid(5, 8).transpose(1, 0, 2)},
+        )
+    with pytest.raises(
+        DataError, match=r"(?s)no valid image/depth pair; 3 problem.*more rows than columns"
+    ):
+        open_dataset(tmp_path)
+
+
+def test_make3d_sized_grids_pass_the_layout_check(tmp_path):
+    write_dataset(tmp_path, grid_shape=(55, 305))
+    ds = open_dataset(tmp_path)
+    assert ds.grid_shape == (55, 305) and ds.skipped == []
+    assert ds.load_depth(STEMS[0])[0].shape == (55, 305)
+
+
+def test_a_synthetic_set_may_have_a_tall_grid(tmp_path):
+    """The generator writes (R, C, 4) by construction in any shape (tests use 11 x 9): the
+    rows-vs-columns heuristic is for Make3D's own files only."""
+    from replication.data.make3d import SYNTHETIC_MARKER
+
+    write_dataset(tmp_path, grid_shape=(7, 6))
+    with pytest.raises(DataError, match="more rows than columns"):
+        open_dataset(tmp_path)
+    (tmp_path / SYNTHETIC_MARKER).write_text("{}")
+    ds = open_dataset(tmp_path)
+    assert ds.kind == "synthetic" and ds.grid_shape == (7, 6)
+    assert ds.load_depth(STEMS[0])[0].shape == (7, 6)
+
+
+def test_a_greyscale_image_is_a_warning(tmp_path):
+    """The defect: a one-component JPEG (R = G = B, so constant Cb/Cr: no haze signal) was
+    detected but reported nowhere; now it is a warning naming the file, and no pair is lost."""
+    write_dataset(tmp_path)
+    path = tmp_path / f"img-{STEMS[0]}.jpg"
+    cv2.imwrite(str(path), cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2GRAY))
+    ds = open_dataset(tmp_path)
+    assert len(ds) == 3 and ds.missing() == {}
+    (warn,) = ds.warnings
+    assert (warn.path, warn.stem, warn.level) == (path, STEMS[0], "warning")
+    assert "greyscale" in warn.reason and "Cb and Cr are constant" in warn.reason
+    assert ds.skipped == [warn]
+
+
+def test_a_test134_stem_in_the_train400_folders_is_a_warning_and_held_out(tmp_path):
+    """The defect: a stem of the shipped Test134 list whose files lie in Train400 folders
+    became train400 without a word (and was trained on)."""
+    from replication.data.make3d import test134_stems
+
+    leak = "op2-p-015t000"
+    assert leak in test134_stems()
+    write_pair(tmp_path, "a-p-1t000", image_dir="Train400Img", depth_dir="Train400Depth")
+    image, _ = write_pair(
+        tmp_path, leak, image_dir="Train400Img", depth_dir="Train400Depth", seed=1
+    )
+    write_pair(tmp_path, "op36-p-251t000", image_dir="Test134", depth_dir="Gridlaserdata", seed=2)
+    ds = open_dataset(tmp_path)
+    assert ds.pair(leak).subset == "train400"
+    (warn,) = ds.warnings
+    assert (warn.path, warn.stem, warn.level) == (image, leak, "warning")
+    assert "on Make3D's Test134 list" in warn.reason and "never trained on" in warn.reason
+    assert ds.held_out() == {leak: warn.reason}
+    assert ds.missing("test134")[leak] == warn.reason and leak not in ds.missing("train400")
 
 
 def test_bad_image_size_minority(tmp_path):

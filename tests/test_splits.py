@@ -269,12 +269,14 @@ def test_a_split_file_naming_test134_stems_is_refused_under_random(sets, tmp_pat
 def test_a_split_file_of_train400_stems_is_taken_with_its_skipped_stems_left_out(sets, tmp_path):
     root, train, _ = sets
     path = Split(tuple(train[:5]), tuple(train[5:7]), 3, "hand").to_json(tmp_path / "s.json")
-    split = protocol_split(_open(root), _random(file=str(path)))
+    split = protocol_split(_open(root), _random(seed=3, file=str(path)))
     assert split.train == tuple(train[1:5]) and split.test == tuple(train[5:7])
     assert [s for s, _ in split.left_out] == [train[0]] and split.sizes_rule == "file"
-    assert protocol_split(_open(root), _random(file=str(path), n_train=5, n_test=2)) == split
+    assert (
+        protocol_split(_open(root), _random(seed=3, file=str(path), n_train=5, n_test=2)) == split
+    )
     with pytest.raises(ConfigError, match=r"split\.n_train=4, but the split file lists 5 train"):
-        protocol_split(_open(root), _random(file=str(path), n_train=4, n_test=2))
+        protocol_split(_open(root), _random(seed=3, file=str(path), n_train=4, n_test=2))
 
 
 def test_train400_test134_records_its_rule(sets):
@@ -282,3 +284,113 @@ def test_train400_test134_records_its_rule(sets):
     split = protocol_split(_open(root), {"protocol": "train400_test134", "seed": None})
     assert split.train == tuple(train[1:]) and split.test == tuple(test)
     assert split.sizes_rule == "every_usable_pair"
+
+
+# --- a Test134-list stem found in the Train400 folders is never trained on ---------------
+
+LEAK = "op2-p-015t000"  # on the shipped Test134 list
+
+
+@pytest.fixture(scope="module")
+def leaked(tmp_path_factory):
+    """8 Train400 pairs, the Test134-list stem LEAK copied into the Train400 folders, and 2
+    Test134 pairs in their own folders."""
+    from replication.data.make3d import test134_stems
+    from tests.make3d_fixtures import write_pair
+
+    root = tmp_path_factory.mktemp("leaked")
+    train = [f"t{i}-p-1t0" for i in range(8)]
+    test = ["op1-p-282t000", "060705-17.10.14-p-049t000"]
+    assert LEAK in test134_stems() and set(test) <= test134_stems()
+    for i, s in enumerate([*train, LEAK]):
+        write_pair(root, s, image_dir="Train400Img", depth_dir="Train400Depth", seed=i)
+    for i, s in enumerate(test):
+        write_pair(root, s, image_dir="Test134", depth_dir="Gridlaserdata", seed=20 + i)
+    return root, train, test
+
+
+def test_train400_test134_never_trains_on_a_test134_list_stem(leaked):
+    """The defect: the stem was trained on and the test count dropped to 133 unnoticed."""
+    root, train, test = leaked
+    ds = _open(root)
+    assert [w.stem for w in ds.warnings] == [LEAK]
+    split = protocol_split(ds, {"protocol": "train400_test134", "seed": None})
+    assert split.train == tuple(train) and split.test == tuple(sorted(test))
+    left = dict(split.left_out)
+    assert "on Make3D's Test134 list" in left[LEAK] and "Train400 folders" in left[LEAK]
+    assert len(split.test) + len(split.left_out) == 134  # metrics.json's test_expected
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_never_draws_a_test134_list_stem(leaked, seed):
+    root, train, _ = leaked
+    split = protocol_split(_open(root), _random(seed=seed))
+    assert LEAK not in split.train and LEAK not in split.test
+    assert set(split.train) | set(split.test) == set(train)  # 6/2: 3:1 of the 8 it may use
+    assert [s for s, _ in split.left_out] == [LEAK]
+    assert "1 Test134-list stem in the Train400 folders never used" in split.sizes_note
+
+
+def test_a_split_file_naming_a_test134_list_stem_leaves_it_out(leaked, tmp_path):
+    root, train, _ = leaked
+    path = Split((LEAK, *train[:4]), tuple(train[4:6]), 0, "hand").to_json(tmp_path / "s.json")
+    split = protocol_split(_open(root), _random(file=str(path)))
+    assert split.train == tuple(train[:4]) and split.test == tuple(train[4:6])
+    assert [s for s, _ in split.left_out] == [LEAK]
+
+
+# --- split.seed and split.stratify against a split file's own record ----------------------
+
+
+@pytest.fixture(scope="module")
+def labelled(sets, tmp_path_factory):
+    """The ``sets`` folder with two environments among its usable Train400 pairs."""
+    from replication.data.make3d import open_dataset
+
+    root, train, test = sets
+    labels = {s: ("forest", "campus")[i % 2] for i, s in enumerate([*train, *test])}
+    return open_dataset(root, on_bad="skip", categories=labels)
+
+
+def test_a_split_file_takes_only_its_own_seed(labelled, tmp_path):
+    """The defect: split.seed was ignored with split.file; seeds 0 and 3 gave folders seed0_...
+    and seed3_... with one split, and metrics.json recorded the file's seed."""
+    drawn = protocol_split(labelled, _random(seed=0))
+    assert drawn.source == "stratified"
+    path = drawn.to_json(tmp_path / "split.json")
+    split = protocol_split(labelled, _random(seed=0, file=str(path)))
+    assert (split.train, split.test, split.seed) == (drawn.train, drawn.test, 0)
+    with pytest.raises(ConfigError) as info:
+        protocol_split(labelled, _random(seed=3, file=str(path)))
+    message = str(info.value)
+    assert f"{path}: the split file records seed 0, but split.seed=3" in message
+    assert message.endswith("set split.seed=0")
+    with pytest.raises(
+        ConfigError, match=r"drawn stratified by environment .*split.stratify=false"
+    ):
+        protocol_split(labelled, _random(seed=0, stratify=False, file=str(path)))
+    # a run that read the file writes a split.json of source file:<path>: its seed still holds
+    again = split.to_json(tmp_path / "again.json")
+    with pytest.raises(ConfigError, match=r"records seed 0, but split\.seed=1"):
+        protocol_split(labelled, _random(seed=1, file=str(again)))
+    assert protocol_split(labelled, _random(seed=0, stratify=False, file=str(again))).seed == 0
+
+
+def test_a_plain_split_file_refuses_stratify_where_it_would_stratify(labelled, sets, tmp_path):
+    drawn = protocol_split(labelled, _random(seed=2, stratify=False))
+    assert drawn.source == "random"
+    path = drawn.to_json(tmp_path / "split.json")
+    assert protocol_split(labelled, _random(seed=2, stratify=False, file=str(path))).seed == 2
+    with pytest.raises(ConfigError, match=r"without stratification .*2 environments.*=false$"):
+        protocol_split(labelled, _random(seed=2, stratify=True, file=str(path)))
+    # without labels, stratify=true draws the same plain split: both are consistent
+    assert protocol_split(_open(sets[0]), _random(seed=2, stratify=True, file=str(path))).seed == 2
+
+
+def test_a_split_file_without_a_seed_takes_any_seed(labelled, sets, tmp_path):
+    """Nothing to contradict: the run records the file's null seed ("no seed" in the report)."""
+    _, train, _ = sets
+    path = Split(tuple(train[1:5]), tuple(train[5:7]), None, "hand").to_json(tmp_path / "s.json")
+    for seed, stratify in ((0, True), (3, False)):
+        split = protocol_split(labelled, _random(seed=seed, stratify=stratify, file=str(path)))
+        assert split.seed is None and split.train == tuple(train[1:5])

@@ -230,9 +230,15 @@ def test_read_categories_conflict(tmp_path):
 # --- verify -------------------------------------------------------------------------------
 
 
+#: Stems of Make3D's Train400 set (:data:`STEMS` holds two of the Test134 list, which in the
+#: Train400 folders are a warning).
+TRAIN_STEMS = ("060705-17.10.14-p-018t000", "10.21op1-p-046t000", "op8-p-139t000")
+
+
 def test_verify_all_good(tmp_path, capsys):
-    write_dataset(tmp_path, image_dir="Train400Img", depth_dir="Train400Depth")
-    write_categories(tmp_path, {STEMS[0]: "forest", STEMS[1]: "campus", STEMS[2]: "forest"})
+    write_dataset(tmp_path, TRAIN_STEMS, image_dir="Train400Img", depth_dir="Train400Depth")
+    labels = {TRAIN_STEMS[0]: "forest", TRAIN_STEMS[1]: "campus", TRAIN_STEMS[2]: "forest"}
+    write_categories(tmp_path, labels)
     assert verify_main(tmp_path) == 0
     out = capsys.readouterr().out
     assert "bad:" not in out and "warning:" not in out  # nothing is wrong: no per-file lines
@@ -240,7 +246,7 @@ def test_verify_all_good(tmp_path, capsys):
     assert verify_main(tmp_path, show_all=True) == 0  # --all: the table of every pair too
     out = capsys.readouterr().out
     assert "stem" in out and "status" in out
-    assert f"Train400Img/img-{STEMS[0]}.jpg" in out
+    assert f"Train400Img/img-{TRAIN_STEMS[0]}.jpg" in out
     assert out.count(" ok") == 3
     assert out.strip().splitlines()[-1] == (
         "3 valid pairs (train400 3, test134 0) in 2 environments (forest 2, campus 1); 0 bad files"
@@ -290,3 +296,68 @@ def test_verify_cli_exit_codes(tmp_path, capsys):
     assert cli_main(["data", "verify", str(tmp_path)]) == 0
     truncate(tmp_path / f"img-{STEMS[0]}.jpg")
     assert cli_main(["data", "verify", str(tmp_path)]) == 1
+
+
+# --- Position3DGrid layout ----------------------------------------------------------------
+
+
+def _grid_file(tmp_path: Path, grid: np.ndarray) -> Path:
+    import scipy.io
+
+    path = tmp_path / "depth_sph_corr-a.mat"
+    scipy.io.savemat(str(path), {"Position3DGrid": grid})
+    return path
+
+
+@pytest.mark.parametrize(
+    ("shape", "message"),
+    [
+        (
+            (305, 55, 4),
+            r"shape \(305, 55, 4\): more rows than columns, so the grid looks transposed",
+        ),
+        ((4, 305, 55), r"shape \(4, 305, 55\): 55 channels in its last axis; .*axes look reversed"),
+        ((4, 6, 4), r"shape \(4, 6, 4\): a first axis of 4 means the axes are reversed"),
+        ((55, 305, 5), r"shape \(55, 305, 5\): 5 channels in its last axis; expected exactly 4"),
+    ],
+)
+def test_read_position_grid_refuses_other_layouts(tmp_path, shape, message):
+    """The defect: only fewer than 4 channels was refused; a transposed (305 x 55 x 4) or
+    axis-reversed (4 x 305 x 55, as h5py reads MATLAB v7.3) grid was read, channel 3 wrong."""
+    from replication.data.validate import read_position_grid
+
+    path = _grid_file(tmp_path, np.ones(shape))
+    with pytest.raises(FileProblem, match=message) as info:
+        read_position_grid(path)
+    assert info.value.path == path and str(path) in str(info.value)
+
+
+@pytest.mark.parametrize("shape", [(55, 305, 4), (5, 6, 4), (2, 2, 4), (16, 24, 4)])
+def test_read_position_grid_accepts_make3d_layouts(tmp_path, shape):
+    from replication.data.validate import make3d_layout_problem, read_position_grid
+
+    assert read_position_grid(_grid_file(tmp_path, np.ones(shape))).shape == shape
+    assert make3d_layout_problem(shape) is None
+
+
+def test_read_position_grid_without_the_make3d_heuristics_takes_a_tall_grid(tmp_path):
+    """A synthetic set's generator writes (R, C, 4) in any shape (tests use 11 x 9)."""
+    from replication.data.validate import read_position_grid
+
+    path = _grid_file(tmp_path, np.ones((11, 9, 4)))
+    with pytest.raises(FileProblem, match="more rows than columns"):
+        read_position_grid(path)
+    assert read_position_grid(path, make3d_layout=False).shape == (11, 9, 4)
+    path = _grid_file(tmp_path, np.ones((4, 305, 55)))
+    with pytest.raises(FileProblem, match="expected exactly 4"):  # the channels: always
+        read_position_grid(path, make3d_layout=False)
+
+
+@pytest.mark.skipif(not SYNTHETIC_S0.is_dir(), reason="data/synthetic-s0 is absent")
+def test_synthetic_s0_grids_pass_the_layout_check():
+    from replication.data.validate import read_position_grid
+
+    files = sorted(SYNTHETIC_S0.glob("*/depth_sph_corr-*.mat"))[::97]
+    assert len(files) >= 5
+    for f in files:
+        assert read_position_grid(f).shape == (55, 305, 4)  # read only

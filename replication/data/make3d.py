@@ -47,6 +47,7 @@ from replication.data.validate import (
     decode_image,
     image_is_grayscale,
     majority,
+    make3d_layout_problem,
     read_categories,
     read_position_grid,
     valid_depth_mask,
@@ -61,12 +62,17 @@ DEFAULT_CATEGORY = "all"
 UNLABELLED = "unlabelled"
 #: How the notice about such a stem ends (``data verify`` folds these into one line).
 UNLABELLED_NOTE = f"counted as {UNLABELLED!r}"
+#: The warning about a greyscale image (a data-set warning: it removes no pair).
+GREY_NOTE = (
+    "greyscale image (one colour component): decoded as R = G = B, so its Cb and Cr are "
+    "constant and the haze features (the averaging filter on Cb, Cr) carry no information"
+)
 ON_BAD = ("raise", "skip")
 #: File the synthetic generator writes last into a complete set: marks the data as synthetic.
 SYNTHETIC_MARKER = "synthetic.json"
 #: Bumped when what the per-file scan cache stores changes (2: strict decode, full-file sha256,
-#: entries by resolved path with the inode in the stamp).
-SCAN_CACHE_VERSION = "2"
+#: entries by resolved path with the inode in the stamp; 3: a grid needs exactly 4 channels).
+SCAN_CACHE_VERSION = "3"
 #: Threads of the per-file checks (the JPEG decoder, sha256 and file reads release the GIL).
 CHECK_THREADS = 4
 
@@ -81,6 +87,15 @@ def test134_stems() -> frozenset[str]:
     if len(stems) != TEST134.size:  # the shipped list is part of the package: a bug, not input
         raise AssertionError(f"test134_stems.txt holds {len(stems)} stems, not {TEST134.size}")
     return stems
+
+
+def misfiled_test134_reason(stem: str) -> str:
+    """Why a stem of the Test134 list whose files lie in the Train400 folders is not used."""
+    return (
+        f"stem {stem} is on Make3D's Test134 list, but its files lie in the Train400 folders: "
+        f"never trained on (left out of both split protocols); move them to "
+        f"{TEST134.image_dir}/ and {TEST134.depth_dir}/ to test on it"
+    )
 
 
 def normalize_label(label: str) -> str:
@@ -154,7 +169,9 @@ def load_image(path: Path | str) -> np.ndarray:
     return decode_image(path, raw)
 
 
-def load_depth(path: Path | str, max_depth: float = LASER_MAX_M) -> tuple[np.ndarray, np.ndarray]:
+def load_depth(
+    path: Path | str, max_depth: float = LASER_MAX_M, make3d_layout: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """Read the Euclidean depth grid of a Make3D depth file.
 
     Parameters
@@ -163,6 +180,9 @@ def load_depth(path: Path | str, max_depth: float = LASER_MAX_M) -> tuple[np.nda
         A ``depth_sph_corr-<stem>.mat`` file holding ``Position3DGrid`` (R, C, 4).
     max_depth : float
         Depths above this many metres are invalid (the laser's maximum range).
+    make3d_layout : bool
+        Refuse a grid not in Make3D's layout (first axis 4, more rows than columns; see
+        :func:`~replication.data.validate.make3d_layout_problem`); False for a synthetic set.
 
     Returns
     -------
@@ -175,12 +195,13 @@ def load_depth(path: Path | str, max_depth: float = LASER_MAX_M) -> tuple[np.nda
     Raises
     ------
     DataError
-        Not a MAT file, no ``Position3DGrid``, not 3-D, or fewer than 4 channels.
+        Not a MAT file, no ``Position3DGrid``, not 3-D, not exactly 4 channels, or (with
+        ``make3d_layout``) axis-reversed or transposed.
     ConfigError
         ``max_depth`` is not a positive number.
     """
     max_depth = check_max_depth(max_depth)
-    grid = read_position_grid(Path(path))
+    grid = read_position_grid(Path(path), make3d_layout=make3d_layout)
     stored = grid[:, :, DEPTH_CHANNEL]
     return stored.astype(np.float32), valid_depth_mask(stored, max_depth)
 
@@ -201,7 +222,8 @@ class Make3DDataset:
     skipped : list of BadFile
         Files left out (only with ``on_bad="skip"``), then warning-level entries (level
         "warning": a second identical copy, a label for a stem not in the data, a stem
-        without a label), which removed nothing.
+        without a label, a greyscale image, a Test134-list stem in the Train400 folders),
+        which removed nothing (the last are kept out of every split: :meth:`held_out`).
     grid_shape : tuple of int
         (R, C), the depth grid shape every pair shares.
     image_shape : tuple of int
@@ -251,20 +273,35 @@ class Make3DDataset:
     def missing(self, subset: str | None = None) -> dict[str, str]:
         """Stems of ``subset`` that the data set cannot use, with the reason.
 
-        The skipped pairs of that set; for ``test134`` also every name of the Test134 list
-        that is not in the folder at all, when the folder holds real Test134 stems.
+        The skipped pairs of that set; for ``test134`` (and ``None``) also the stems of the
+        Test134 list found in the Train400 folders (:meth:`held_out`), and for ``test134``
+        every name of the Test134 list that is not in the folder at all, when the folder
+        holds real Test134 stems.
         """
         out = {
             b.stem: b.reason
             for b in self.skipped
             if b.level == "error" and b.stem and (subset is None or b.subset == subset)
         }
+        if subset in (None, TEST134.name):
+            out |= self.held_out()
         if subset == TEST134.name:
             found = {p.stem for p in self.pairs} | set(out)
             names = test134_stems()
             if found & names:
                 out |= {s: "not in the data set folder" for s in sorted(names - found)}
         return dict(sorted(out.items()))
+
+    def held_out(self) -> dict[str, str]:
+        """Valid pairs no split may use, with the reason: the stems of Make3D's Test134 list
+        whose files lie in the Train400 folders (so they count as ``train400``). Training on
+        one would train on a test image; each is also a warning in ``skipped``."""
+        names = test134_stems()
+        return {
+            p.stem: misfiled_test134_reason(p.stem)
+            for p in self.pairs
+            if p.subset == TRAIN400.name and p.stem in names
+        }
 
     def pair(self, stem: str) -> Pair:
         """The pair of ``stem``; DataError when the data set has no such stem."""
@@ -281,7 +318,9 @@ class Make3DDataset:
 
     def load_depth(self, stem: str) -> tuple[np.ndarray, np.ndarray]:
         """Depth grid of ``stem``: float32 (R, C) metres and bool (R, C) valid mask."""
-        return load_depth(self.pair(stem).depth, max_depth=self.max_depth)
+        return load_depth(
+            self.pair(stem).depth, max_depth=self.max_depth, make3d_layout=self.kind != "synthetic"
+        )
 
     @property
     def warnings(self) -> list[BadFile]:
@@ -445,7 +484,7 @@ def _check_depth(path: Path) -> dict:
     """Grid check, identity and smallest positive depth of one depth file, as plain values."""
     try:
         raw = path.read_bytes()
-        grid = read_position_grid(path, raw)
+        grid = read_position_grid(path, raw, make3d_layout=False)  # layout: by scan_dataset
     except OSError as exc:
         return {"problem": f"cannot read the file ({exc.strerror or exc})"}
     except FileProblem as exc:
@@ -486,6 +525,8 @@ def _place_record(record: StemRecord, root: Path) -> None:
     found = {s for s in where.values() if s is not None}
     if len(found) == 1:
         record.subset, record.subset_from = found.pop(), "folder"
+        if record.subset == TRAIN400.name and stem in test134_stems():
+            record.notice(record.image or record.depth, misfiled_test134_reason(stem))
     elif not found and stem in test134_stems():
         record.subset, record.subset_from = TEST134.name, "name list"
     elif found:
@@ -501,19 +542,32 @@ def _place_record(record: StemRecord, root: Path) -> None:
 
 
 def _apply_checks(
-    record: StemRecord, image: dict | None, depth: dict | None, max_depth: float
+    record: StemRecord,
+    image: dict | None,
+    depth: dict | None,
+    max_depth: float,
+    make3d_layout: bool = True,
 ) -> None:
-    """Record the per-file check results of one stem: problems, shapes and its digest."""
+    """Record the per-file check results of one stem: problems, notices, shapes and its digest.
+
+    With ``make3d_layout`` (every set but a synthetic one) a depth grid not in Make3D's layout
+    (:func:`~replication.data.validate.make3d_layout_problem`) makes the pair unusable.
+    """
     if image is not None:
         if "problem" in image:
             record.bad(record.images[0], image["problem"])
         else:
             record.image_shape = tuple(image["shape"])
             record.image_gray = bool(image.get("gray", False))
+            if record.image_gray:
+                record.notice(record.images[0], GREY_NOTE)
     if depth is not None:
         path = record.depths[0]
+        layout = make3d_layout_problem((*depth["shape"], 4)) if "shape" in depth else None
         if "problem" in depth:
             record.bad(path, depth["problem"])
+        elif make3d_layout and layout is not None:
+            record.bad(path, layout)
         elif depth["min_depth"] is None or depth["min_depth"] > max_depth:
             record.bad(path, f"no valid depth (every cell NaN/inf, <= 0 or > {max_depth:g} m)")
         else:
@@ -660,8 +714,9 @@ def scan_dataset(
         _place_record(record, root)
     store = _scan_store(root, None if cache_dir is None else Path(cache_dir))
     images, depths = _check_files(list(records.values()), store, progress)
+    synthetic = (root / SYNTHETIC_MARKER).is_file()  # its generator writes (R, C, 4), any shape
     for record, image, depth in zip(records.values(), images, depths, strict=True):
-        _apply_checks(record, image, depth, max_depth)
+        _apply_checks(record, image, depth, max_depth, make3d_layout=not synthetic)
 
     # One data set has one image size and one grid shape: the majority wins.
     for attr, what in (("image_shape", "image size (H, W)"), ("grid_shape", "depth grid (R, C)")):
@@ -698,11 +753,14 @@ def open_dataset(
     Each image is decoded strictly and each depth file loaded, once per file version (the
     results are cached in ``cache_dir``). Refused: truncated, corrupt or unreadable images (a
     JPEG the decoder warns about is corrupt), images of a size other than the majority, depth
-    files without ``Position3DGrid`` or of the wrong rank/channels, grids of a shape other
-    than the majority, depth grids with no valid cell, images without depth
-    and depth without image, a stem found twice with different contents, files of one stem in
-    the folders of both Make3D sets. Identical copies count once; stems without a label are
-    ``unlabelled``; both are listed as warnings.
+    files without ``Position3DGrid`` or of the wrong rank/channels (exactly 4, last), grids
+    not in Make3D's layout (a first axis of 4, more rows than columns; not checked on a
+    synthetic set), grids of a shape other than the majority, depth grids with no valid cell,
+    images without depth and depth without image, a stem found twice with different contents,
+    files of one stem in the folders of both Make3D sets. Identical copies count once; stems
+    without a label are ``unlabelled``; greyscale images (constant Cb, Cr) and stems of the
+    Test134 list found in the Train400 folders (never used by a split) are kept; all of these
+    are listed as warnings.
 
     Parameters
     ----------

@@ -16,6 +16,7 @@ __all__ = [
     "DEPTH_CHANNEL",
     "DEPTH_PREFIX",
     "DEPTH_RE",
+    "GRID_CHANNELS",
     "GRID_SHAPE",
     "GRID_VARIABLE",
     "IMAGE_PREFIX",
@@ -45,6 +46,8 @@ CAMERA_INTRINSICS: tuple[float, float, float, float] = (2400.21, 2407.33, 833.72
 #: are vertical Y, horizontal X, projective depth Z and Euclidean depth d, in metres.
 GRID_VARIABLE = "Position3DGrid"
 DEPTH_CHANNEL = 3
+#: Channels of ``Position3DGrid``, its last axis: the grid is (rows, columns, 4).
+GRID_CHANNELS = 4
 
 IMAGE_PREFIX = "img-"
 DEPTH_PREFIX = "depth_sph_corr-"

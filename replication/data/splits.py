@@ -238,6 +238,17 @@ def make_split(
     return Split(tuple(train), tuple(test), seed, source)
 
 
+def _read_split_file(path: Path) -> Split:
+    """The split file as written: its own ``seed`` and ``source`` (ConfigError if unusable)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: split file does not exist") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read the split file ({exc})") from None
+    return Split.from_dict(data, where=str(path))
+
+
 def load_split(
     path: Path | str,
     stems: Sequence[str] | Iterable[str] | None = None,
@@ -267,13 +278,7 @@ def load_split(
         The file is missing, not JSON, malformed, or names stems not in ``stems``.
     """
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: split file does not exist") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the split file ({exc})") from None
-    split = Split.from_dict(data, where=str(path))
+    split = _read_split_file(path)
     split = Split(
         split.train,
         split.test,
@@ -377,15 +382,32 @@ def _count(n: int, what: str) -> str:
     return f"{n} {what}" if n == 1 else f"{n} {what}s"
 
 
+def _held_out(dataset) -> dict[str, str]:
+    """Valid pairs no split may use (stems of the Test134 list found in the Train400 folders:
+    ``Make3DDataset.held_out``), with the reason."""
+    held = getattr(dataset, "held_out", None)
+    return dict(held()) if held is not None else {}
+
+
+def _train400_pool(dataset) -> list[str]:
+    """The Train400 stems a split may use: the usable Train400 pairs but the held-out ones."""
+    held = _held_out(dataset)
+    return [s for s in dataset.stems("train400") if s not in held]
+
+
 def _pool_words(dataset) -> str:
     """What split=random can draw from: usable and skipped Train400 pairs, and the Test134
     pairs it never draws, e.g. "399 usable Train400 pairs (1 skipped as bad; the 134 Test134
     pairs are never drawn by split=random)"."""
-    usable = len(dataset.stems("train400"))
+    usable = len(_train400_pool(dataset))
     skipped = len(dataset.missing("train400"))
     n134 = len(dataset.stems("test134"))
+    held = len(_held_out(dataset))
+    held_words = (
+        f"; {_count(held, 'Test134-list stem')} in the Train400 folders never used" if held else ""
+    )
     return (
-        f"{_count(usable, 'usable Train400 pair')} ({skipped} skipped as bad; the "
+        f"{_count(usable, 'usable Train400 pair')} ({skipped} skipped as bad{held_words}; the "
         f"{_count(n134, 'Test134 pair')} {'is' if n134 == 1 else 'are'} never drawn by "
         f"split=random)"
     )
@@ -394,7 +416,7 @@ def _pool_words(dataset) -> str:
 def _random_sizes(dataset, sp: Mapping[str, Any]) -> tuple[int, int, str, str]:
     """(n_train, n_test, rule, note) of a ``random`` split on ``dataset``; ConfigError, with
     the counts of usable, skipped and never-drawn pairs, when they do not fit."""
-    usable = len(dataset.stems("train400"))
+    usable = len(_train400_pool(dataset))
     n_train, n_test = sp.get("n_train", AUTO), sp.get("n_test", AUTO)
     pool = _pool_words(dataset)
     if n_train == AUTO:
@@ -447,6 +469,43 @@ def _check_sets(split: Split, dataset, protocol: str, where: str) -> None:
         )
 
 
+def _check_file_draw(recorded: Split, dataset, sp: Mapping[str, Any], where: str) -> None:
+    """Refuse ``split.seed`` / ``split.stratify`` that contradict what the split file records.
+
+    A split file fixes the split, while ``split.seed`` names the run folder (``seed<N>``) and
+    is part of the run's identity, and metrics.json records the file's seed: so a file that
+    records a seed takes only that ``split.seed``. Its ``source`` tells how it was drawn:
+    ``stratified`` takes only ``split.stratify=true``; ``random`` (a plain draw) only
+    ``split.stratify=false``, unless the data set's Train400 pairs have at most one
+    environment (then stratifying draws the same plain split). A file that records no seed,
+    or another source (hand-made, or ``file:<path>`` of a run that read a file), has nothing
+    to contradict.
+    """
+    seed = sp.get("seed")
+    if recorded.seed is not None and seed != recorded.seed:
+        raise ConfigError(
+            f"{where}: the split file records seed {recorded.seed}, but split.seed={seed}; a "
+            f"split file fixes the split, so split.seed must say the seed it was drawn with "
+            f"(it names the run folder and run id; metrics.json records the file's): set "
+            f"split.seed={recorded.seed}"
+        )
+    stratify = bool(sp.get("stratify", True))
+    if recorded.source == "stratified" and not stratify:
+        raise ConfigError(
+            f"{where}: the split file was drawn stratified by environment (source "
+            f"'stratified'), but split.stratify=false; set split.stratify=true"
+        )
+    if recorded.source == "random" and stratify:
+        pool = _train400_pool(dataset)
+        envs = sorted({dataset.categories.get(s) for s in pool} - {None})
+        if len(envs) > 1:
+            raise ConfigError(
+                f"{where}: the split file was drawn without stratification (source 'random'), "
+                f"but split.stratify=true, which stratifies the {len(envs)} environments of "
+                f"this data set ({', '.join(envs[:5])}); set split.stratify=false"
+            )
+
+
 def protocol_split(dataset, sp: Mapping[str, Any]) -> Split:
     """The split a resolved ``split`` config asks for, on ``dataset`` (a Make3DDataset).
 
@@ -454,9 +513,14 @@ def protocol_split(dataset, sp: Mapping[str, Any]) -> Split:
       stratified by environment when there is more than one; sizes ``auto`` (see
       :func:`auto_sizes`) or as given (refused when they do not fit). Or read from
       ``split.file``, which may name Train400 stems only, leaving out (and listing) the stems
-      the data set skipped as bad.
+      the data set skipped as bad; its recorded seed (and how it was drawn) must agree with
+      ``split.seed`` and ``split.stratify`` (:func:`_check_file_draw`).
     - ``train400_test134``: every usable Train400 pair to train, every usable Test134 pair to
       test; the Test134 stems that were skipped or are missing are listed in ``left_out``.
+
+    Under both, a stem of Make3D's Test134 list whose files lie in the Train400 folders
+    (``dataset.held_out()``) is never trained on (nor tested on): it is in no part and is
+    listed in ``left_out`` with the reason.
 
     Returns
     -------
@@ -467,18 +531,20 @@ def protocol_split(dataset, sp: Mapping[str, Any]) -> Split:
     ------
     ConfigError
         A bad ``split`` config, sizes that do not fit the usable pairs, or a split file naming
-        stems the data set lacks or the protocol does not draw.
+        stems the data set lacks or the protocol does not draw, or whose seed or stratification
+        contradicts ``split.seed`` / ``split.stratify``.
     """
     check_split_config(sp)
     protocol = sp.get("protocol", "random")
+    held = _held_out(dataset)
     if protocol == "train400_test134":
-        train, test = dataset.stems("train400"), dataset.stems("test134")
+        train, test = _train400_pool(dataset), dataset.stems("test134")
         if not train or not test:
             raise ConfigError(
                 f"{dataset.root}: split=train400_test134 needs Train400 and Test134 pairs; "
                 f"found {len(train)} and {len(test)} (see `python -m replication data verify`)"
             )
-        left_out = tuple(sorted(dataset.missing("test134").items()))
+        left_out = tuple(sorted((dataset.missing("test134") | held).items()))
         note = (
             f"{SIZES_RULES['every_usable_pair']}: {len(train)}/{len(test)} "
             f"({len(dataset.missing('train400'))} Train400 and {len(left_out)} Test134 pairs "
@@ -497,6 +563,7 @@ def protocol_split(dataset, sp: Mapping[str, Any]) -> Split:
         path = Path(sp["file"])
         listed = load_split(path)  # the file's own lists, before skipped stems are left out
         _check_sets(listed, dataset, protocol, str(path))
+        _check_file_draw(_read_split_file(path), dataset, sp, str(path))
         for key, part in (("n_train", "train"), ("n_test", "test")):
             want, got = sp.get(key, AUTO), len(getattr(listed, part))
             if want != AUTO and int(want) != got:
@@ -504,18 +571,19 @@ def protocol_split(dataset, sp: Mapping[str, Any]) -> Split:
                     f"{path}: split.{key}={want}, but the split file lists {got} {part} "
                     f"stems; leave split.{key}={AUTO} with split.file"
                 )
-        split = load_split(path, stems=dataset.stems(), missing=dataset.missing())
+        usable = [s for s in dataset.stems() if s not in held]
+        split = load_split(path, stems=usable, missing=dataset.missing() | held)
         for part in ("train", "test"):
             if not getattr(split, part):
                 gone = f" ({len(split.left_out)} left out as bad)" if split.left_out else ""
                 raise ConfigError(f"{path}: the split file leaves no {part} stems{gone}")
         return split
     n_train, n_test, rule, note = _random_sizes(dataset, sp)
-    pool = dataset.stems("train400")
+    pool = _train400_pool(dataset)
     cats = dataset.categories if sp.get("stratify", True) else None
     if cats is not None:
         cats = {s: cats[s] for s in pool}
         if len(set(cats.values())) <= 1:
             cats = None
     split = make_split(pool, cats, n_train=n_train, n_test=n_test, seed=int(sp["seed"]))
-    return replace(split, sizes_rule=rule, sizes_note=note)
+    return replace(split, left_out=tuple(sorted(held.items())), sizes_rule=rule, sizes_note=note)

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.io
 import simplejpeg
 
-from replication.data.make3d_spec import DEPTH_CHANNEL, GRID_VARIABLE
+from replication.data.make3d_spec import GRID_CHANNELS, GRID_SHAPE, GRID_VARIABLE
 from replication.errors import ConfigError, DataError
 
 T = TypeVar("T", bound=Hashable)
@@ -248,7 +248,35 @@ def check_max_depth(max_depth: float) -> float:
     return value
 
 
-def read_position_grid(path: Path, raw: bytes | None = None) -> np.ndarray:
+def make3d_layout_problem(shape: tuple[int, ...]) -> str | None:
+    """Why a 3-D ``Position3DGrid`` of ``shape`` is not in Make3D's layout, or None.
+
+    Make3D stores its grids as (rows, columns, 4) with far fewer rows than columns (55 x 305 x
+    4). A grid whose first axis is 4 has its axes reversed (the order h5py reads a MATLAB v7.3
+    file in: 4 x 305 x 55), and a grid with more rows than columns is transposed (305 x 55 x 4);
+    either way channel 3 would not be the depth of the patch it stands for. Sizes other than 55
+    x 305 are accepted (tests, small grids). Not applied to a synthetic set, whose generator
+    writes (rows, columns, 4) by construction in any configured shape.
+    """
+    rows, cols = int(shape[0]), int(shape[1])
+    if rows == GRID_CHANNELS:
+        return (
+            f"{GRID_VARIABLE} has shape {tuple(shape)}: a first axis of 4 means the axes are "
+            f"reversed (channels first, as h5py reads MATLAB v7.3); expected (rows, columns, 4), "
+            f"Make3D: {(*GRID_SHAPE, 4)}"
+        )
+    if rows > cols:
+        return (
+            f"{GRID_VARIABLE} has shape {tuple(shape)}: more rows than columns, so the grid looks "
+            f"transposed; expected (rows, columns, 4) with no more rows than columns, Make3D: "
+            f"{(*GRID_SHAPE, 4)}"
+        )
+    return None
+
+
+def read_position_grid(
+    path: Path, raw: bytes | None = None, make3d_layout: bool = True
+) -> np.ndarray:
     """Read and check the ``Position3DGrid`` variable of a Make3D depth file.
 
     Parameters
@@ -257,16 +285,21 @@ def read_position_grid(path: Path, raw: bytes | None = None) -> np.ndarray:
         The ``depth_sph_corr-<stem>.mat`` file (MATLAB v5).
     raw : bytes, optional
         The file's bytes, when the caller has read them already (saves a second read).
+    make3d_layout : bool
+        Also refuse a grid that is not in Make3D's layout (:func:`make3d_layout_problem`: a
+        first axis of 4, more rows than columns). The data set scan checks that itself (it
+        knows whether the set is synthetic) and passes False.
 
     Returns
     -------
     np.ndarray
-        The grid as stored, shape (R, C, K) with K >= 4 channels (Y, X, Z, d in metres).
+        The grid as stored, shape (R, C, 4) (channels Y, X, Z, d in metres).
 
     Raises
     ------
     FileProblem
-        Not a MAT file, no ``Position3DGrid``, not numeric, not 3-D, or fewer than 4 channels.
+        Not a MAT file, no ``Position3DGrid``, not numeric, not 3-D, not exactly 4 channels in
+        its last axis, empty, or (with ``make3d_layout``) axis-reversed or transposed.
     """
     path = Path(path)
     try:
@@ -294,12 +327,21 @@ def read_position_grid(path: Path, raw: bytes | None = None) -> np.ndarray:
         raise FileProblem(
             path, f"{GRID_VARIABLE} has shape {grid.shape}; expected 3-D (rows, columns, 4)"
         )
-    if grid.shape[2] <= DEPTH_CHANNEL:
+    if grid.shape[2] != GRID_CHANNELS:
+        reversed_hint = (
+            " (a first axis of 4: the axes look reversed, channels first as h5py reads MATLAB v7.3)"
+            if grid.shape[0] == GRID_CHANNELS
+            else ""
+        )
         raise FileProblem(
-            path, f"{GRID_VARIABLE} has {grid.shape[2]} channels; expected at least 4 (Y, X, Z, d)"
+            path,
+            f"{GRID_VARIABLE} has shape {grid.shape}: {grid.shape[2]} channels in its last axis; "
+            f"expected exactly 4 (Y, X, Z, d){reversed_hint}, Make3D: {(*GRID_SHAPE, 4)}",
         )
     if grid.shape[0] == 0 or grid.shape[1] == 0:
         raise FileProblem(path, f"{GRID_VARIABLE} is empty, shape {grid.shape}")
+    if make3d_layout and (problem := make3d_layout_problem(grid.shape)) is not None:
+        raise FileProblem(path, problem)
     return grid
 
 
