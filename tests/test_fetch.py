@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import json
@@ -10,6 +11,7 @@ import random
 import re
 import tarfile
 import threading
+import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -463,7 +465,174 @@ def test_truncated_gzip_is_corrupt(tmp_path: Path, server: tuple[str, ServerStat
     with pytest.raises(DataError, match="not a valid tar/gzip archive"):
         _run(dest, [Archive("trunc.tgz", f"{base}/data/trunc.tgz")])
     assert not (dest / "archives/trunc.tgz").exists()
-    assert "trunc.tgz" not in json.loads((dest / "manifest.json").read_text())["archives"]
+    # Refused as it arrives (the whole stream is read), so no manifest entry was ever made.
+    manifest = dest / "manifest.json"
+    assert not manifest.exists() or "trunc.tgz" not in json.loads(manifest.read_text())["archives"]
+
+
+# --------------------------------------------------------------------------- damaged streams
+
+_DAMAGED_MEMBER = "Train400Depth/depth_sph_corr-a.mat"
+_DAMAGED_DATA = b"MATLAB 5.0 fake" + _NOISE
+# The archive to damage: incompressible data, then a small member that compresses well. Sized
+# so the tar's last 10 KiB record leaves ~6 KiB of padding after the end-of-archive block
+# tarfile stops at: xz checks its block as soon as it decodes the block's end, which tarfile's
+# 8 KiB read-ahead reaches when less is left (gzip and bz2 never check on their own).
+_DAMAGED_MEMBERS = {_DAMAGED_MEMBER: _DAMAGED_DATA, "Train400Depth/b.txt": b"0.5 " * 1000}
+# kind -> (archive name, tarfile write mode, what the decompressor says about the flipped bit)
+_DAMAGE_KINDS = {
+    "gz-data": ("depth.tgz", "w:gz", "CRC check failed"),
+    "gz-crc": ("depth.tgz", "w:gz", "CRC check failed"),
+    "gz-isize": ("depth.tgz", "w:gz", "Incorrect length of data produced"),
+    "bz2-data": ("depth.tar.bz2", "w:bz2", "Invalid data stream"),
+    "xz-data": ("depth.tar.xz", "w:xz", "Corrupt input data"),
+}
+
+
+def _flip(blob: bytes, pos: int) -> bytes:
+    bad = bytearray(blob)
+    bad[pos] ^= 0x04
+    return bytes(bad)
+
+
+@functools.cache
+def _damaged(kind: str) -> tuple[str, bytes, bytes]:
+    """(archive name, intact archive, the archive with one bit flipped) for ``kind``.
+
+    The archive holds :data:`_DAMAGED_MEMBERS`, padded to 10 KiB records as ``tar`` writes it.
+    ``gz-crc``/``gz-isize`` flip a bit of the gzip trailer's CRC-32/length; ``*-data`` one
+    inside the compressed data,
+    at the first byte from the middle on where the tar's member list still reads without an
+    error, i.e. where tarfile alone notices nothing before extracting (bz2, whose flips scramble
+    the rest of the block, then lists the first member only).
+    """
+    name, mode, _ = _DAMAGE_KINDS[kind]
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode=mode) as tf:
+        for member, data in _DAMAGED_MEMBERS.items():
+            info = tarfile.TarInfo(member)
+            info.size, info.mode = len(data), 0o644
+            tf.addfile(info, io.BytesIO(data))
+    good = buf.getvalue()
+    if kind == "gz-crc":
+        return name, good, _flip(good, len(good) - 8)
+    if kind == "gz-isize":
+        return name, good, _flip(good, len(good) - 4)
+    for pos in range(len(good) // 2, len(good) - 64):
+        bad = _flip(good, pos)
+        try:
+            with tarfile.open(fileobj=io.BytesIO(bad), mode="r:*") as tf:
+                names = tf.getnames()
+        except Exception:  # tarfile notices this flip: try the next byte
+            continue
+        if names[:1] == [_DAMAGED_MEMBER]:
+            return name, good, bad
+    raise AssertionError(f"no flip in {kind} that tarfile's member list misses")
+
+
+def _assert_unpacked(dest: Path) -> None:
+    for member, data in _DAMAGED_MEMBERS.items():
+        assert (dest / member).read_bytes() == data
+
+
+_KINDS = pytest.mark.parametrize("kind", list(_DAMAGE_KINDS))
+
+
+@_KINDS
+def test_damaged_stream_refused_on_download(
+    tmp_path: Path, server: tuple[str, ServerState], kind: str
+) -> None:
+    base, state = server
+    name, good, bad = _damaged(kind)
+    state.files[f"/data/{name}"] = bad
+    dest = tmp_path / "dest"
+    archive = Archive(name, f"{base}/data/{name}")
+    with pytest.raises(DataError) as info:
+        _run(dest, [archive])
+    msg = str(info.value)
+    assert msg.startswith(f"{name}: no URL gave the archive"), msg
+    assert "not a valid tar/gzip archive" in msg and _DAMAGE_KINDS[kind][2] in msg, msg
+    # Nothing of it kept: no member unpacked, no archive, no partial download.
+    assert not (dest / "Train400Depth").exists()
+    assert not (dest / "archives" / name).exists()
+    assert not (dest / ".partial" / name).exists()
+    # The intact archive still unpacks, byte for byte.
+    state.files[f"/data/{name}"] = good
+    _run(dest, [archive])
+    _assert_unpacked(dest)
+    assert (dest / "archives" / name).read_bytes() == good
+
+
+def test_damaged_stream_tries_next_url(tmp_path: Path, server: tuple[str, ServerState]) -> None:
+    base, state = server
+    name, good, bad = _damaged("gz-data")
+    state.files[f"/flipped/{name}"] = bad
+    state.files[f"/data/{name}"] = good
+    urls = [f"{base}/flipped/{name}", f"{base}/data/{name}"]
+    dest = tmp_path / "dest"
+    entry = json.loads(_run(dest, [Archive(name, urls)]).read_text())["archives"][name]
+    assert entry["url"] == urls[1]
+    failed = entry["failed_urls"]
+    assert [f["url"] for f in failed] == urls[:1]
+    assert "not a valid tar/gzip archive (CRC check failed" in failed[0]["error"]
+    assert entry["sha256"] == _sha(good)
+    _assert_unpacked(dest)
+
+
+@_KINDS
+def test_damaged_archive_on_disk_refused(
+    tmp_path: Path, server: tuple[str, ServerState], kind: str
+) -> None:
+    """An archive already in DEST/archives (copied there, or kept by an older version) with no
+    hash to vouch for it goes straight to extraction, which must check the stream first."""
+    base, state = server
+    name, good, bad = _damaged(kind)
+    dest = tmp_path / "dest"
+    final = dest / "archives" / name
+    final.parent.mkdir(parents=True)
+    final.write_bytes(bad)
+    archive = Archive(name, f"{base}/data/{name}")
+    with pytest.raises(DataError) as info:
+        _run(dest, [archive])
+    msg = str(info.value)
+    assert msg.startswith(f"{name}: {final} is not a valid tar/gzip archive ("), msg
+    assert _DAMAGE_KINDS[kind][2] in msg and "it was removed" in msg, msg
+    assert state.requests == []
+    assert not final.exists()
+    assert not (dest / "Train400Depth").exists()  # refused before anything was written
+    assert not (dest / ".extracted" / f"{name}.json").exists()
+    # Run again: downloaded afresh and unpacked, byte for byte.
+    state.files[f"/data/{name}"] = good
+    _run(dest, [archive])
+    _assert_unpacked(dest)
+
+
+def test_damaged_archive_not_extracted_is_refused(
+    tmp_path: Path, server: tuple[str, ServerState]
+) -> None:
+    base, _ = server
+    name, _, bad = _damaged("gz-crc")
+    final = tmp_path / "dest" / "archives" / name
+    final.parent.mkdir(parents=True)
+    final.write_bytes(bad)
+    with pytest.raises(DataError, match=rf"{re.escape(name)}: .* \(CRC check failed .*removed"):
+        _run(tmp_path / "dest", [Archive(name, f"{base}/data/{name}", extract=False)])
+    assert not final.exists()
+
+
+def test_zip_archive_is_refused(tmp_path: Path, server: tuple[str, ServerState]) -> None:
+    """Only tar archives are read (:mod:`tarfile`), so a zip, whose members carry CRCs of
+    their own, is never unpacked at all: refused as not a tar archive, nothing written."""
+    base, state = server
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr(_DAMAGED_MEMBER, _DAMAGED_DATA)
+    state.files["/data/depth.zip"] = buf.getvalue()
+    dest = tmp_path / "dest"
+    with pytest.raises(DataError, match=r"depth\.zip: no URL.*not a valid tar/gzip archive"):
+        _run(dest, [Archive("depth.zip", f"{base}/data/depth.zip")])
+    assert not (dest / "Train400Depth").exists()
+    assert not (dest / "archives/depth.zip").exists()
 
 
 def _link(name: str, target: str, kind: bytes) -> tarfile.TarInfo:

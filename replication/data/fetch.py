@@ -517,12 +517,45 @@ def _download_from(
     return digest
 
 
+def _is_corrupt(exc: BaseException) -> bool:
+    """``exc``, raised while reading an archive, says its bytes are bad (not the disk).
+
+    :mod:`bz2` reports a damaged stream as a bare :class:`OSError` with no ``errno``; a failing
+    disk or a full one always sets ``errno``.
+    """
+    return isinstance(exc, _CORRUPT) or (type(exc) is OSError and exc.errno is None)
+
+
+def _read_to_end(tf: tarfile.TarFile) -> None:
+    """Read what is left of the archive's (compressed) stream, in chunks.
+
+    :mod:`tarfile` stops at the tar's end-of-archive blocks, but real tars are padded (to
+    10 KiB records) and the gzip trailer (CRC-32 and length), the bz2 stream CRC and the xz
+    check and index come after that: without this read nothing checks them, and a flipped bit
+    in the compressed data unpacks without an error as silently wrong bytes. After
+    ``getmembers()`` only the padding and trailer are left, so this costs next to nothing.
+    """
+    stream = tf.fileobj
+    if stream is None:
+        return
+    while stream.read(_CHUNK):
+        pass
+
+
 def _not_an_archive(path: Path) -> str | None:
-    """Why ``path`` does not open as a tar archive (first member read), or None."""
+    """Why ``path`` is not a readable tar archive, or None.
+
+    Reads the first member, then the whole (compressed) stream to its end so the
+    decompressor checks its CRC and length: bytes damaged in transit fail here, and the next
+    URL gets its chance.
+    """
     try:
         with tarfile.open(path, "r:*") as tf:
             tf.next()
-    except _CORRUPT as exc:
+            _read_to_end(tf)
+    except (*_CORRUPT, OSError) as exc:
+        if not _is_corrupt(exc):
+            raise
         with path.open("rb") as f:
             head = f.read(16)
         return f"{exc}; it starts with {head!r}"
@@ -647,15 +680,17 @@ def _read_members(path: Path, archive_name: str) -> list[tarfile.TarInfo]:
     """The member list of an archive; a file that is not a readable archive is deleted."""
     try:
         with tarfile.open(path, "r:*") as tf:
-            return tf.getmembers()
-    except _CORRUPT as exc:
+            members = tf.getmembers()
+            _read_to_end(tf)  # check the compressed stream's CRC and length
+            return members
+    except (*_CORRUPT, OSError) as exc:
+        if not _is_corrupt(exc):
+            raise DataError(f"{archive_name}: cannot read {path}: {exc}") from exc
         path.unlink(missing_ok=True)
         raise DataError(
             f"{archive_name}: {path} is not a valid tar/gzip archive ({exc}); it was removed, "
             "run again to download it afresh"
         ) from exc
-    except OSError as exc:
-        raise DataError(f"{archive_name}: cannot read {path}: {exc}") from exc
 
 
 def _extract(
@@ -664,13 +699,16 @@ def _extract(
     """Unpack ``path`` under ``dest`` after checking every member.
 
     Returns (member count, folder unpacked into relative to ``dest``, Make3D listing). A file
-    that is not a readable archive is deleted so the next run downloads it again.
+    that is not a readable archive, or whose compressed stream fails its CRC or length check,
+    is deleted (before anything is written) so the next run downloads it again.
     """
     name = archive.name
     try:
         with tarfile.open(path, "r:*") as tf:
-            # Read the whole member list first so nothing is written from a hostile archive.
+            # Read the whole member list first so nothing is written from a hostile archive,
+            # then the rest of the stream so nothing is written from a damaged one either.
             members = tf.getmembers()
+            _read_to_end(tf)
             into = _into(members, archive)
             target = dest if into == "." else dest / into
             root = os.path.realpath(target)
@@ -684,14 +722,14 @@ def _extract(
         member = getattr(exc, "tarinfo", None)
         shown = member.name if member is not None else "?"
         raise DataError(f"{name}: refusing member {shown!r}: {exc}") from exc
-    except _CORRUPT as exc:
+    except (*_CORRUPT, OSError) as exc:
+        if not _is_corrupt(exc):
+            raise DataError(f"{name}: cannot extract {path} into {dest}: {exc}") from exc
         path.unlink(missing_ok=True)
         raise DataError(
             f"{name}: {path} is not a valid tar/gzip archive ({exc}); it was removed, "
             "run again to download it afresh"
         ) from exc
-    except OSError as exc:
-        raise DataError(f"{name}: cannot extract {path} into {dest}: {exc}") from exc
     return len(members), into, _listing(members, into)
 
 
