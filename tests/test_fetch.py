@@ -1100,3 +1100,21 @@ def test_fetched_archives_run_both_protocols(
     assert sum("truncated" in r for r in left_out.values()) == 1
     assert bad not in {r["stem"] for r in bench["per_image"]}
     assert np.isfinite(bench["metrics"]["all"]["c1_rel"])
+
+
+@pytest.mark.parametrize("tail", [b"\0" * 512, b"\nSIGNATURE v1\n"])
+def test_bytes_after_the_gzip_stream_are_ignored_as_gzip_does(
+    tmp_path: Path, server: tuple[str, ServerState], tail: bytes, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Zero padding or a few other bytes after a .tgz's last gzip member (``gzip -t`` warns
+    "trailing garbage ignored"): every member before them passed its checks, so the archive
+    unpacks; other bytes are named in a warning."""
+    base, state = server
+    name, good, _ = _damaged("gz-data")
+    state.files[f"/data/{name}"] = good + tail
+    dest = tmp_path / "dest"
+    with caplog.at_level("WARNING"):
+        _run(dest, [Archive(name, f"{base}/data/{name}")])
+    _assert_unpacked(dest)
+    warned = [r for r in caplog.records if "after the end of its gzip stream" in r.getMessage()]
+    assert bool(warned) == (tail.strip(b"\0") != b"")

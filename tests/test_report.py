@@ -881,3 +881,15 @@ def test_timed_alongside_reads_when_each_timing_ran(tmp_path: Path) -> None:
         assert timed_alongside(*shown(together(a, other), "default")) == "no other timing recorded"
     assert timed_alongside(*shown(together(a, timing("g", MAKE3D_CODE, None)), MAKE3D_CODE)) == (
         "not recorded")  # fmt: skip
+
+
+def test_a_cell_without_an_image_count_bears_no_flag() -> None:
+    from replication.report.stats import MeanSD
+
+    rep = MeanSD(1.5, 0.1, 5)  # 50 % off the published 1.0
+    assert tables._flag(rep, 1.0, 0.1, None) == "image count missing"
+    assert tables._flag(rep, 1.0, 0.1, MIN_IMAGES - 1) == (
+        f"too few images (n={MIN_IMAGES - 1} < {MIN_IMAGES})"
+    )
+    assert tables._flag(rep, 1.0, 0.1, MIN_IMAGES) == "OUTSIDE ±10%"
+    assert tables._flag(MeanSD(1.05, 0.1, 5), 1.0, 0.1, MIN_IMAGES) == "ok"

@@ -65,7 +65,8 @@ def _write_run(folder: Path, cue: str, seed: int | None, value: float) -> None:
     m = {"cue": cue, "features": "default", "split_seed": seed, "n_features": 76,
          "protocol": "random" if seed is not None else "train400_test134",
          "fingerprint": "fp", "dataset": "synthetic",
-         "metrics": {e: {"rms_ln": value + 0.01 * (seed or 0)} for e in ENVS}}  # fmt: skip
+         "metrics": {e: {"rms_ln": value + 0.01 * (seed or 0), "n_images": 12}
+                     for e in ENVS}}  # fmt: skip
     (folder / "metrics.json").write_text(json.dumps(m))
 
 
@@ -124,12 +125,13 @@ def test_summary_gives_data_verdicts_and_divergences(
         report, "Data and settings"
     )
     rs = load_runs(runs)
-    # the fixture's environments have a few test images each: no cell is ranked
-    assert tables.largest_divergences(PUB, rs, "default").empty
-    assert "has a replicated value resting on at least" in top
-    monkeypatch.setattr(tables, "MIN_IMAGES", 0)  # these fake runs record no image counts
     div = tables.largest_divergences(PUB, rs, "default")
-    assert len(div) == build.DIVERGENCES
+    assert len(div) == build.DIVERGENCES and tables.markdown(div) in top
+    # with fewer test images than a flag needs, no cell is ranked, and the summary says why
+    monkeypatch.setattr(tables, "MIN_IMAGES", 13)
+    assert tables.largest_divergences(PUB, rs, "default").empty
+    small = build_report(runs, runs.parent / "few" / "R.md", figures=False).read_text()
+    assert "has a replicated value resting on at least" in section(small, "Summary")
     # the same cells and differences the paper tables show, the largest first
     shown = []
     for paper in PUB.papers:

@@ -538,8 +538,16 @@ def _read_to_end(tf: tarfile.TarFile) -> None:
     stream = tf.fileobj
     if stream is None:
         return
-    while stream.read(_CHUNK):
-        pass
+    try:
+        while stream.read(_CHUNK):
+            pass
+    except gzip.BadGzipFile as exc:
+        # bytes after the last gzip member that are not another member (a host's padding, a
+        # signature): gzip -t warns and ignores them, as bz2 and xz readers do. Every member
+        # before them passed its CRC and length checks, and the tar ended inside them.
+        if not str(exc).startswith("Not a gzipped file"):
+            raise
+        log.warning("%s: bytes after the end of its gzip stream ignored (%s)", tf.name, exc)
 
 
 def _not_an_archive(path: Path) -> str | None:

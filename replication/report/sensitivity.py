@@ -327,7 +327,11 @@ def _rms_effects(
     pub: Published, claim: Claim, per_image: pd.DataFrame, features: str
 ) -> tuple[str, list[dict]]:
     verdict, comps = tables.rms_claim_comparisons(pub, claim, per_image, features)
-    rows = [{"env": c.env, "other": c.other, **_effect(c.result)} for c in comps if c.env != "all"]
+    rows = [
+        {"env": c.env, "other": c.other, **_effect(c.result, c.corrected)}
+        for c in comps
+        if c.env != "all"
+    ]
     return verdict, rows
 
 
@@ -342,12 +346,17 @@ def _decide(
     return NOT_RETIMED, []
 
 
-def _effect(res: PairedResult | None) -> dict:
-    """A comparison's effect as plain columns (NaN and "no data" when there is none)."""
+def _effect(res: PairedResult | None, corrected: PairedResult | None = None) -> dict:
+    """A comparison's effect as plain columns (NaN and "no data" when there is none); the
+    decision names the comparison's direction at the claim's corrected level where that is
+    not the same test."""
     if res is None:
         return {"mean": np.nan, "lo": np.nan, "hi": np.nan, "n": 0, "decision": "no data"}
+    decision = res.reason
+    if corrected is not None and corrected is not res:
+        decision += f"; at {corrected.alpha:.3g}: {corrected.direction}"
     return {"mean": res.mean_diff, "lo": res.ci_low, "hi": res.ci_high, "n": res.n,
-            "decision": res.reason}  # fmt: skip
+            "decision": decision}  # fmt: skip
 
 
 def _effect_cell(e: Mapping) -> str:

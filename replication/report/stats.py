@@ -2,10 +2,11 @@
 
 The unit of resampling of a claim is the test *image*. A sweep's split seeds draw their test
 sets from the same pool of images, so one image can be tested under several seeds; its paired
-differences under those seeds are not independent draws. :func:`image_differences` therefore
-averages each image's paired differences over the seeds that tested it, and
-:func:`paired_compare_images` bootstraps and sign-tests those per-image means, one per distinct
-image.
+values under those seeds are not independent draws. Each image's values are therefore averaged
+over the seeds that tested it, one unit per distinct image: :func:`paired_compare_pooled_rms`
+(the claims: the RMS error pooled over patches, each distinct image's squared errors and
+patches averaged over its seeds) and :func:`paired_compare_images` (the mean of per-image
+differences, :func:`image_differences`) bootstrap and sign-test those units.
 
 A comparison decides a direction only on evidence it can bear (:data:`DECISION_RULE`): at least
 :data:`MIN_IMAGES` distinct images, and the bootstrap CI and the sign test agreeing at level
@@ -145,9 +146,11 @@ class PairedResult:
         Number of resampling units: distinct images for :func:`paired_compare_images`, pairs
         for :func:`paired_compare`.
     mean_diff : float
-        Mean over the units of their difference.
+        The compared difference over all units: the mean of the units' differences
+        (:func:`paired_compare`, :func:`paired_compare_images`) or the difference of the pooled
+        RMS errors (:func:`paired_compare_pooled_rms`).
     ci_low, ci_high : float
-        Percentile bootstrap CI of the mean difference.
+        Percentile bootstrap CI of ``mean_diff``.
     n_a_lower, n_b_lower : int
         Units where a (b) has the lower error.
     p_sign : float
@@ -355,10 +358,12 @@ def paired_compare_pooled_rms(
 ) -> PairedResult:
     """Paired comparison of two RMS errors pooled over patches, the image as the unit.
 
-    The compared quantity is the one a table of RMS errors pooled over the test patches shows:
-    ``sqrt(sum_i e_i / sum_i n_i)`` over the images i, with ``e_i = n_i rms_i^2`` the image's
-    sum of squared errors and ``n_i`` its patches (each averaged over the seeds, pairs, that
-    tested the image, so an image tested under five seeds counts once). The difference is a's
+    The compared quantity is an RMS error pooled over the test patches,
+    ``sqrt(sum_i e_i / sum_i n_i)`` over the distinct images i, with ``e_i = n_i rms_i^2`` the
+    image's sum of squared errors and ``n_i`` its patches, each averaged over the seeds (pairs)
+    that tested the image: an image tested under five seeds counts once. (A table that averages
+    each seed's pooled RMS over the seeds weighs an image by the seeds that tested it instead;
+    the two agree when every image is tested once.) The difference is a's
     pooled RMS minus b's over the same images; the percentile bootstrap CI resamples the
     distinct images (``n_resamples`` resamples, ``numpy.random.default_rng(seed)``) and pools
     each resample afresh. The sign test is over the images' ``e_a - e_b``: the sign of an

@@ -101,20 +101,25 @@ def _diff_cell(rep: MeanSD, published: float, digits: int) -> str:
     return f"{rep.mean - published:+.{digits}f} ({100 * rel:+.1f}%)"
 
 
-def _flag(rep: MeanSD, published: float, tolerance: float, images: int) -> str:
+def _flag(rep: MeanSD, published: float, tolerance: float, images: int | None) -> str:
     out = outside_tolerance(rep.mean if rep.n else float("nan"), published, tolerance)
     if out is None:
         return MISSING
+    if images is None:
+        return "image count missing"
     if images < MIN_IMAGES:  # a cell resting on a few images bears no verdict either way
         return f"too few images (n={images} < {MIN_IMAGES})"
     return f"OUTSIDE ±{100 * tolerance:g}%" if out else "ok"
 
 
-def fewest_images(runs: RunSet, cue: str, envs: Sequence[str]) -> int:
+def fewest_images(runs: RunSet, cue: str, envs: Sequence[str]) -> int | None:
     """The fewest test images any seed's run of ``cue`` has in any of ``envs``
-    (``metrics[env]["n_images"]``; 0 when a run lacks one): what a cell's flag rests on."""
+    (``metrics[env]["n_images"]``): what a cell's flag rests on; None when a run does not
+    record one, or there is no run."""
     counts = [r.metric(env, "n_images") for r in runs.of(cue) for env in envs]
-    return int(min((c if np.isfinite(c) else 0 for c in counts), default=0))
+    if not counts or not all(np.isfinite(c) for c in counts):
+        return None
+    return int(min(counts))
 
 
 def _notes(pub: Published, entry_id: str) -> str:
@@ -210,7 +215,7 @@ def _side_by_side(
     published: float,
     digits: int,
     tolerance: float,
-    images: dict[str, int],
+    images: dict[str, int | None],
 ) -> dict[str, str]:
     row = {}
     for fs, v in rep.items():
@@ -397,7 +402,9 @@ def _cols(fs: str) -> tuple[str, str, str]:
     return f"Replicated ({fs})", f"Difference ({fs})", f"Flag ({fs})"
 
 
-def _rms_cells(pub: Published, runs: RunSet) -> list[tuple[str, str, str, pd.Series, MeanSD, int]]:
+def _rms_cells(
+    pub: Published, runs: RunSet
+) -> list[tuple[str, str, str, pd.Series, MeanSD, int | None]]:
     """(paper, table, cell, published entry, replicated, fewest images) of every RMS cell of
     Tables 1 and 2, in the order :func:`table1` and :func:`table2` show them; ``runs`` is one
     feature set's ``random`` runs."""
@@ -440,13 +447,14 @@ def largest_divergences(pub: Published, runs: RunSet, features: str, n: int = 5)
         paper tables show it), Relative difference ((replicated mean − published) / published,
         signed); ranked by the size of the relative difference, the tables' order breaking
         ties. Cells without a replicated value, or resting on fewer than
-        :data:`~replication.report.stats.MIN_IMAGES` test images in some seed, are left out; feature counts (checked exactly)
+        :data:`~replication.report.stats.MIN_IMAGES` test images in some seed (or on runs that
+        do not record the count), are left out; feature counts (checked exactly)
         and computation times (another machine) are not ranked.
     """
     rows = []
     for paper, table, cell, e, rep, images in _rms_cells(pub, paper_runs(runs, features)):
         rel = relative_difference(rep.mean, float(e["value"])) if rep.n else float("nan")
-        if not np.isfinite(rel) or images < MIN_IMAGES:  # too few images: no divergence shown
+        if not np.isfinite(rel) or images is None or images < MIN_IMAGES:  # no count, too few
             continue
         rows.append(
             {
@@ -652,8 +660,9 @@ def paired_env(
 
     Rows of ``per_image`` are first restricted to one feature set (None: the frame must hold
     one) and ``protocol``; a's and b's errors are paired on (split seed, stem); the difference
-    is that of the RMS pooled over the test patches, as Table 1 pools, with each image's
-    squared errors and patches averaged over the seeds that tested it; the bootstrap CI and
+    is that of the RMS pooled over the test patches of the distinct images, each image's
+    squared errors and patches averaged over the seeds that tested it (Table 1 averages each
+    seed's pooled RMS instead); the bootstrap CI and
     the sign test run over the distinct images at level ``alpha``
     (:func:`replication.report.stats.paired_compare_pooled_rms`).
 
