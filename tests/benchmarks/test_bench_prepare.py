@@ -170,7 +170,12 @@ def test_prepare_against_its_gemm_floor(benchmark, tmp_path: Path) -> None:
         res["tree_peak_gb"] = peak / 1e9
         return res
 
+    entries_before = sum(1 for _ in FEATURES.glob("*.npy"))
     res = benchmark.pedantic(run, rounds=1, iterations=1)
+    computed = sum(1 for _ in FEATURES.glob("*.npy")) - entries_before
+    if computed:  # the time would include feature extraction: not the measure named here
+        pytest.fail(f"prepare computed {computed} feature entries: the features of "
+                    f"{EXPERIMENTS} were not all cached; run `make prepare` first")  # fmt: skip
     cfg = compose_plain(DATA_OVERRIDES)
     # a synthetic set's grid is its config's; a Make3D folder's is the format's
     n_rows, n_cols = (cfg["dataset"].get("generate") or {}).get("grid_shape") or GRID_SHAPE

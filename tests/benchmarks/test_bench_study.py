@@ -54,6 +54,7 @@ def _timed(argv: list[str]) -> float:
 
 def test_sweep_against_one_run(benchmark, tmp_path: Path) -> None:
     common = [*DATA_OVERRIDES, "progress=false"]
+    entries_before = sum(1 for _ in FEATURES.glob("*.npy"))
     (tmp_path / "single").mkdir()
     single_cache = _cold_cache(tmp_path / "single")
     single = _timed(
@@ -98,6 +99,10 @@ def test_sweep_against_one_run(benchmark, tmp_path: Path) -> None:
         return {"prepare_s": prep, "jobs_s": runs}
 
     parts = benchmark.pedantic(sweep, rounds=1, iterations=1)
+    computed = sum(1 for _ in FEATURES.glob("*.npy")) - entries_before
+    if computed:  # the one run (first) or the sweep would have timed feature extraction
+        pytest.fail(f"{computed} feature entries were computed: the features were not all "
+                    "cached; run `make prepare` first")  # fmt: skip
     total = parts["prepare_s"] + parts["jobs_s"]
     ratio = total / single
     benchmark.extra_info.update(
