@@ -282,6 +282,17 @@ class ImageDifferences:
         return int(self.n_seeds.sum())
 
 
+def _per_image_means(
+    keys: np.ndarray, *values: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """Group (seed, image) pairs by image: the distinct images (sorted), how many pairs each
+    had, and each of ``values`` (shape (n_pairs,)) averaged over an image's pairs."""
+    uniq, inverse = np.unique(keys.astype(str), return_inverse=True)
+    counts = np.bincount(inverse, minlength=uniq.size)
+    means = [np.bincount(inverse, weights=v, minlength=uniq.size) / counts for v in values]
+    return uniq, counts, means
+
+
 def image_differences(stems: Sequence[str], a: np.ndarray, b: np.ndarray) -> ImageDifferences:
     """Average the paired differences a - b of each image over its pairs.
 
@@ -309,10 +320,8 @@ def image_differences(stems: Sequence[str], a: np.ndarray, b: np.ndarray) -> Ima
     d, keys = d[ok], keys[ok]
     if d.size == 0:
         return ImageDifferences((), np.zeros(0), np.zeros(0, dtype=int))
-    uniq, inverse = np.unique(keys.astype(str), return_inverse=True)
-    counts = np.bincount(inverse, minlength=uniq.size)
-    sums = np.bincount(inverse, weights=d, minlength=uniq.size)
-    return ImageDifferences(tuple(str(u) for u in uniq), sums / counts, counts.astype(int))
+    uniq, counts, (mean,) = _per_image_means(keys, d)
+    return ImageDifferences(tuple(str(u) for u in uniq), mean, counts.astype(int))
 
 
 def paired_compare_images(
@@ -408,13 +417,7 @@ def paired_compare_pooled_rms(
     if a.size == 0:
         nan = float("nan")
         return PairedResult(0, nan, nan, nan, 0, 0, nan, 0, alpha)
-    uniq, inverse = np.unique(keys.astype(str), return_inverse=True)
-    counts = np.bincount(inverse, minlength=uniq.size)
-
-    def per_image(v: np.ndarray) -> np.ndarray:
-        return np.bincount(inverse, weights=v, minlength=uniq.size) / counts
-
-    ea, eb, n = per_image(w * a * a), per_image(w * b * b), per_image(w)
+    uniq, _, (ea, eb, n) = _per_image_means(keys, w * a * a, w * b * b, w)
 
     def pooled_diff(idx: np.ndarray) -> np.ndarray:
         tot = n[idx].sum(axis=-1)
